@@ -15,13 +15,14 @@ baseline, ours, the baseline, ...) and summarised by the median of the per-round
 a neighbour's burst of load slows both sides of a ratio alike.
 
 1. loop / bare mj_step: `run_loop` on the MuJoCo plant (PD-AFC, fuzzy IN, sensor noise on both
-   sensors, a sinusoidal disturbance, the log written every step) against a plain Python `for`
-   loop calling `mujoco.mj_step` on the plant's own model and data, from the same initial state.
-   The disturbance is the paper's shape at 1 N m: at the paper's 10 kN m the MuJoCo chassis is
-   thrown off the floor and the run diverges within 10 ms (docs/paper-mapping.md), which times
-   nothing. For information, also against mj_step with the run's own torques and disturbance
-   replayed into ctrl and qfrc_applied: a driven robot costs MuJoCo more per step than a coasting
-   one, and that part of the gap is physics, not our code.
+   sensors, a sinusoidal disturbance, the log written every step), which takes the compiled loop
+   (wmr_mj/compiled_loop.py), against a plain Python `for` loop calling `mujoco.mj_step` on the
+   plant's own model and data, from the same initial state. The disturbance is the paper's shape
+   at 1 N m: at the paper's 10 kN m the MuJoCo chassis is thrown off the floor and the run
+   diverges within 10 ms (docs/paper-mapping.md), which times nothing. For information: the
+   same run in the Python loop (what a user's own controller or plant gets), and mj_step with
+   the run's own torques and disturbance replayed into ctrl and qfrc_applied (a driven robot
+   costs MuJoCo more per step than a coasting one: that part of the gap is physics).
 2. analytic / MuJoCo: the same loop and controller on the analytic plant, per simulated second.
 3. memory: peak RSS (getrusage RUSAGE_CHILDREN) of a child process doing one 360 s MuJoCo run
    end to end with `run_scenario` (all of its files: npz, rrd, metrics.json).
@@ -97,11 +98,13 @@ def _restart(parts: RunParts) -> None:
     parts.controller.reset()
 
 
-def _loop_cost(parts: RunParts, n: int) -> tuple[float, np.ndarray]:
-    """CPU seconds per step of run_loop over n steps, and its log."""
+def _loop_cost(parts: RunParts, n: int, compiled: bool = True) -> tuple[float, np.ndarray]:
+    """CPU seconds per step of run_loop over n steps, and its log. `compiled=False`: the
+    Python loop (what a user's own controller or plant runs in)."""
     _restart(parts)
     t0 = time.thread_time()
-    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, n)
+    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, n,
+                   compiled=compiled)
     cost = (time.thread_time() - t0) / n
     if res.status != "ok":
         raise RuntimeError(f"the timed run ended {res.status}: {res.reason}")
@@ -144,19 +147,25 @@ def measure_loop(rounds: int, steps: int) -> dict[str, Any]:
     an = build(scenario("analytic", duration))
     _loop_cost(mj, min(steps, 500))  # warm-up: first-call costs, caches
     _loop_cost(an, min(steps, 500))
-    loop, bare, replay, analytic = [], [], [], []
-    logs: dict[str, list[np.ndarray]] = {"mujoco": [], "analytic": []}
+    _loop_cost(mj, min(steps, 500), compiled=False)
+    loop, bare, replay, analytic, python = [], [], [], [], []
+    logs: dict[str, list[np.ndarray]] = {"mujoco": [], "analytic": [], "python": []}
     for _ in range(rounds):
         c, log = _loop_cost(mj, steps)
         loop.append(c)
         logs["mujoco"].append(log)
         bare.append(_bare_cost(mj, steps))
         replay.append(_replay_cost(mj, log, steps))
+        c, log = _loop_cost(mj, steps, compiled=False)
+        python.append(c)
+        logs["python"].append(log)
         c, log = _loop_cost(an, steps)
         analytic.append(c)
         logs["analytic"].append(log)
     deterministic = all(np.array_equal(ls[0], x, equal_nan=True)
                         for ls in logs.values() for x in ls[1:])
+    # The compiled loop is the Python loop compiled: the same bits (tests/test_compiled_loop.py).
+    same_bits = np.array_equal(logs["mujoco"][0], logs["python"][0], equal_nan=True)
     return {
         "what": f"{rounds} interleaved rounds of {steps} steps (dt 1 ms) from the same initial "
                 "state; CPU time of this thread; medians",
@@ -172,7 +181,11 @@ def measure_loop(rounds: int, steps: int) -> dict[str, Any]:
                                                                           strict=True)),
         "mujoco_over_analytic": statistics.median(a / b for a, b in zip(loop, analytic,
                                                                         strict=True)),
+        "python_loop_us_per_step": 1e6 * statistics.median(python),
+        "python_loop_over_mj_step": statistics.median(
+            a / b for a, b in zip(python, bare, strict=True)),
         "repeat_runs_identical": deterministic,
+        "compiled_equals_python": same_bits,
     }
 
 
@@ -367,6 +380,9 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
          f"{loop['loop_us_per_step']:.2f} us vs {loop['bare_mj_step_us_per_step']:.2f} us"),
         ("  (vs mj_step on the run's torques)", None, loop["loop_over_replayed_mj_step"],
          f"replayed {loop['replayed_mj_step_us_per_step']:.2f} us: information only"),
+        ("  (the Python loop / bare mj_step)", None, loop["python_loop_over_mj_step"],
+         f"{loop['python_loop_us_per_step']:.2f} us: a user's own controller or plant; "
+         f"same bits as compiled: {loop['compiled_equals_python']}"),
         ("MuJoCo / analytic (per sim. s)", "mujoco_over_analytic", loop["mujoco_over_analytic"],
          f"analytic {loop['analytic_us_per_step']:.2f} us/step"),
         (f"parallel efficiency ({par['jobs']} jobs)", "parallel_efficiency",
@@ -374,7 +390,8 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
          f"sum {par['sum_single_core_s']:.1f} s, wall {par['parallel_wall_s']:.1f} s"),
         ("peak RSS, 360 s run (MB)", "peak_rss_mb", run["peak_rss_mb"], ""),
         ("npz + rrd / loop time", "output_over_loop", run["output_over_loop"],
-         f"npz {run['npz_s']:.2f} s, rrd {run['rrd_s']:.2f} s, loop {run['loop_s']:.2f} s"),
+         f"npz {run['npz_s']:.2f} s, rrd {run['rrd_s']:.2f} s, loop {run['loop_s']:.2f} s, "
+         f"whole run {run['run_scenario_s']:.2f} s"),
         ("video / Renderer alone (per frame)", "video_over_renderer", vid["video_over_renderer"],
          f"{1e3 * vid['render_video_s_per_frame']:.1f} ms vs "
          f"{1e3 * vid['renderer_alone_s_per_frame']:.1f} ms"),

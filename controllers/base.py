@@ -2,6 +2,11 @@
 
 A controller turns one observation (what the sensors give) and one reference sample of P into
 two wheel torques. It never sees the plant or the injected disturbance.
+
+Any object with this interface runs: `run_loop` steps it in Python. The built-in cascade
+(controllers/tracking.py) on the built-in plants also runs compiled (wmr_mj/compiled_loop.py),
+with the same results to the bit; a controller of your own, or a subclass of the cascade, takes
+the Python loop (about 1.7x a bare mj_step loop instead of 1.1x, bench/run.py).
 """
 
 from __future__ import annotations

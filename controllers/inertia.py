@@ -394,6 +394,30 @@ def _check_scale(scale: Any, field: str) -> float:
     return float(scale)
 
 
+def table_lookup(phi: float, lo: float, hi: float, gap_mid: float, inv_step: float,
+                 i_max: int, segments) -> tuple[float, float]:
+    """(INR, INL) at heading phi by linear interpolation in a table of segments (INR at the
+    segment's start, its rise, INL at the start, its rise) evenly spaced over [lo, hi].
+
+    Headings outside wrap by 2 pi (wrap_heading, inlined); in a gap between hi and lo + 2 pi
+    they take the nearer end. Plain scalar code, compiled by the compiled loop as it is: the
+    finiteness check matters there, where int(NaN) would index anywhere instead of raising.
+    """
+    if not math.isfinite(phi):
+        raise ValueError("non-finite heading")
+    if not lo <= phi <= hi:
+        phi = lo + (phi - lo) % TWO_PI
+        if phi > hi:
+            phi = lo if phi > gap_mid else hi
+    s = (phi - lo) * inv_step
+    i = int(s)
+    if i > i_max:
+        i = i_max
+    f = s - i
+    seg = segments[i]
+    return (seg[0] + seg[1] * f, seg[2] + seg[3] * f)
+
+
 class FuzzyInertia:
     """The fuzzy estimator compiled to a table over phi_range, times `scale`."""
 
@@ -430,20 +454,17 @@ class FuzzyInertia:
     def estimate(self, phi: float) -> tuple[float, float]:
         """(INR, INL) in kg·m² at heading phi, by linear interpolation in the table.
 
-        Wrapping is wrap_heading, inlined. NaN or infinite phi raises ValueError.
+        NaN or infinite phi raises ValueError.
         """
-        lo = self._lo
-        if not lo <= phi <= self._hi:
-            phi = lo + (phi - lo) % TWO_PI
-            if phi > self._hi:
-                phi = lo if phi > self._gap_mid else self._hi
-        s = (phi - lo) * self._inv_step
-        i = int(s)
-        if i > self._i_max:
-            i = self._i_max
-        f = s - i
-        r0, dr, l0, dl = self._segments[i]
-        return (r0 + dr * f, l0 + dl * f)
+        return table_lookup(phi, self._lo, self._hi, self._gap_mid, self._inv_step,
+                            self._i_max, self._segments)
+
+    @property
+    def table(self) -> tuple:
+        """table_lookup's arguments after phi, with the segments as a (n, 4) array: what the
+        compiled loop passes to the same function."""
+        return (self._lo, self._hi, self._gap_mid, self._inv_step, self._i_max,
+                np.array(self._segments, dtype=float))
 
     def reference(self, phi: float) -> tuple[float, float]:
         """(INR, INL) straight from scikit-fuzzy's compute(), wrapped and scaled like estimate.
@@ -491,6 +512,12 @@ class ConstantInertia:
     def estimate(self, phi: float) -> tuple[float, float]:
         """(INR, INL) in kg·m², whatever the heading."""
         return self._value
+
+    @property
+    def table(self) -> tuple:
+        """A one-segment table with no rise: table_lookup returns the value at every heading."""
+        r, lft = self._value
+        return (-math.pi, math.pi, math.pi, 1.0 / TWO_PI, 0, np.array([[r, 0.0, lft, 0.0]]))
 
     def spec(self) -> dict[str, Any]:
         """The scenario table that rebuilds this estimator."""

@@ -67,6 +67,7 @@ class TrackingController:
         self._kpx, self._kpy = float(self.gains.kp[0]), float(self.gains.kp[1])
         self._kdx, self._kdy = float(self.gains.kd[0]), float(self.gains.kd[1])
         self._velocity = form == "velocity"
+        self._g = self.constants
         self.reset()
 
     @property
@@ -80,66 +81,90 @@ class TrackingController:
         self._estimate_inertia = value.estimate  # bound once, called every step
 
     def reset(self) -> None:
-        self._evx_prev = self._evy_prev = None
-        self._far = self._fal = 0.0
+        # cascade_step's state, in its order: primed, evx_prev, evy_prev, far, fal, er, el.
+        self._st = [0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan]
         nan = math.nan
         self.estimate_r = self.estimate_l = nan
         self.inertia_r = self.inertia_l = nan
 
+    @property
+    def constants(self) -> tuple:
+        """cascade_step's constants, in its order (the compiled loop passes them as they are)."""
+        return (self._r, self._b, self._d, self._half_r, self._kpx, self._kpy, self._kdx,
+                self._kdy, self.dt, self.ff, self._alpha, self.feedback, self._velocity, self.afc)
+
+    @property
+    def state(self) -> list[float]:
+        """cascade_step's state (a list the step updates in place)."""
+        return self._st
+
     def step(self, o: Observation, ref: Sequence[float]) -> tuple[float, float]:
-        # Plain scalar arithmetic on locals. The operation order is that of the equations as
-        # written (and of earlier versions): the results are the same to the bit.
-        b, d = self._b, self._d
-        x, y, vx, vy, ax, ay = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5]
         phi = o.phi
-        c, s = cos(phi), sin(phi)
-        wr, wl = o.wr, o.wl
-        v = self._half_r * (wr + wl)
-        w = self._half_r * (wr - wl) / b
-        # Velocity of P from the wheel speeds (Eq. 4).
-        dw = d * w
-        pvx = v * c - dw * s
-        pvy = v * s + dw * c
-        evx, evy = vx - pvx, vy - pvy
-        ff = self.ff
-        ux, uy = ff * ax, ff * ay
-        if self.feedback:
-            if self._velocity:
-                # As printed (Eqs. 7-8): P on the velocity error, D on its time derivative.
-                if self._evx_prev is None:
-                    self._evx_prev, self._evy_prev = evx, evy
-                dt = self.dt
-                dex = (evx - self._evx_prev) / dt
-                dey = (evy - self._evy_prev) / dt
-                self._evx_prev, self._evy_prev = evx, evy
-                ux += self._kpx * evx + self._kdx * dex
-                uy += self._kpy * evy + self._kdy * dey
-            else:
-                ux += self._kpx * (x - o.px) + self._kdx * evx
-                uy += self._kpy * (y - o.py) + self._kdy * evy
-        # Invert P's acceleration  = R(phi) [vdot - d w^2, v w + d wdot]  for (vdot, wdot).
-        vw, dww = v * w, dw * w
-        bx = ux + vw * s + dww * c
-        by = uy - vw * c + dww * s
-        vdot = c * bx + s * by
-        wdot = (c * by - s * bx) / d
-        r = self._r
-        acc_r = (vdot + b * wdot) / r
-        acc_l = (vdot - b * wdot) / r
         inr, inl = self._estimate_inertia(phi)
         self.inertia_r, self.inertia_l = inr, inl
-        tau_r, tau_l = inr * acc_r, inl * acc_l
-        if self.afc:
-            a = self._alpha
-            far = self._far = self._far + a * (o.ar - self._far)
-            fal = self._fal = self._fal + a * (o.al - self._fal)
-            # Eq. 11 with the sign of the injected disturbance: estimate = -tau_d*.
-            er = inr * far - o.tr
-            el = inl * fal - o.tl
-            self.estimate_r, self.estimate_l = er, el
-            tau_r -= er
-            tau_l -= el
-        return tau_r, tau_l
+        st = self._st
+        tau = cascade_step(self._g, st, phi, o.wr, o.wl, o.px, o.py, o.ar, o.al, o.tr, o.tl,
+                           ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], inr, inl)
+        self.estimate_r, self.estimate_l = st[5], st[6]
+        return tau
+
+
+def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, ar: float,
+                 al: float, tr: float, tl: float, x: float, y: float, vx: float, vy: float,
+                 ax: float, ay: float, inr: float, inl: float) -> tuple[float, float]:
+    """One step of the cascade: the wheel torques (right, left) from the sensors, the reference
+    row (position, velocity, acceleration of P) and the IN of this step.
+
+    g = TrackingController.constants; st = its state, updated in place (the velocity error of
+    the last step, the filtered accelerations, the AFC estimates). Plain scalar code: CPython
+    runs it for any plant, and the compiled loop (wmr_mj/compiled_loop.py) compiles this very
+    function with numba. The operation order is that of the equations as written: both give
+    the same bits.
+    """
+    r, b, d, half_r = g[0], g[1], g[2], g[3]
+    kpx, kpy, kdx, kdy, dt, ff, alpha = g[4], g[5], g[6], g[7], g[8], g[9], g[10]
+    feedback, velocity, afc = g[11], g[12], g[13]
+    c, s = cos(phi), sin(phi)
+    v = half_r * (wr + wl)
+    w = half_r * (wr - wl) / b
+    # Velocity of P from the wheel speeds (Eq. 4).
+    dw = d * w
+    pvx = v * c - dw * s
+    pvy = v * s + dw * c
+    evx, evy = vx - pvx, vy - pvy
+    ux, uy = ff * ax, ff * ay
+    if feedback:
+        if velocity:
+            # As printed (Eqs. 7-8): P on the velocity error, D on its time derivative.
+            if st[0] == 0.0:
+                st[0], st[1], st[2] = 1.0, evx, evy
+            dex = (evx - st[1]) / dt
+            dey = (evy - st[2]) / dt
+            st[1], st[2] = evx, evy
+            ux += kpx * evx + kdx * dex
+            uy += kpy * evy + kdy * dey
+        else:
+            ux += kpx * (x - px) + kdx * evx
+            uy += kpy * (y - py) + kdy * evy
+    # Invert P's acceleration  = R(phi) [vdot - d w^2, v w + d wdot]  for (vdot, wdot).
+    vw, dww = v * w, dw * w
+    bx = ux + vw * s + dww * c
+    by = uy - vw * c + dww * s
+    vdot = c * bx + s * by
+    wdot = (c * by - s * bx) / d
+    acc_r = (vdot + b * wdot) / r
+    acc_l = (vdot - b * wdot) / r
+    tau_r, tau_l = inr * acc_r, inl * acc_l
+    if afc:
+        far = st[3] = st[3] + alpha * (ar - st[3])
+        fal = st[4] = st[4] + alpha * (al - st[4])
+        # Eq. 11 with the sign of the injected disturbance: estimate = -tau_d*.
+        er = inr * far - tr
+        el = inl * fal - tl
+        st[5], st[6] = er, el
+        tau_r -= er
+        tau_l -= el
+    return tau_r, tau_l
 
 
 def _factory(feedback: bool, afc: bool, name: str):

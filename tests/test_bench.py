@@ -99,13 +99,13 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
     bench = _bench()
     doc = bench.measure_loop(rounds=2, steps=300)
     for key in ("loop_over_mj_step", "mujoco_over_analytic", "loop_us_per_step",
-                "bare_mj_step_us_per_step", "analytic_us_per_step"):
+                "bare_mj_step_us_per_step", "analytic_us_per_step", "python_loop_over_mj_step"):
         assert math.isfinite(doc[key]) and doc[key] > 0, key
-    assert doc["repeat_runs_identical"]
+    assert doc["repeat_runs_identical"] and doc["compiled_equals_python"]
     text, summary = bench.table({
         "loop": doc,
         "run": {"peak_rss_mb": 1.0, "output_over_loop": 0.5, "npz_s": 1.0, "rrd_s": 0.1,
-                "loop_s": 2.2},
+                "loop_s": 2.2, "run_scenario_s": 3.5},
         "parallel": {"jobs": 2, "parallel_efficiency": 0.9, "sum_single_core_s": 9.0,
                      "parallel_wall_s": 5.0},
         "video": {"video_over_renderer": 1.2, "render_video_s_per_frame": 0.02,

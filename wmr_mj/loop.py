@@ -25,7 +25,7 @@ _ROW = _NCOL + 2  # + the AFC estimate (right, left)
 _PACK = struct.Struct(f"={_ROW}d")
 _ROW_BYTES = _PACK.size
 _CHUNK = 4096
-_CHECK_EVERY = 10  # steps between health checks (NaN, MuJoCo warnings, error bound)
+CHECK_EVERY = 10  # steps between health checks (NaN, MuJoCo warnings, error bound)
 
 
 @dataclass
@@ -38,76 +38,114 @@ class LoopResult:
     reason: str | None
 
 
+class _PythonSteps:
+    """Steps k0..k1-1 in Python, for any plant and controller (the reference the compiled loop
+    matches)."""
+
+    def __init__(self, plant, controller, ref: np.ndarray, dist: np.ndarray, sensors,
+                 buf: np.ndarray, max_error: float) -> None:
+        self.plant, self.controller, self.sensors = plant, controller, sensors
+        self.ref, self.dist, self.max_error = ref, dist, max_error
+        self.mem = memoryview(buf).cast("B")  # pack_into writes the doubles straight into buf
+        self.k = 0
+        self.last_good = -1
+
+    def __call__(self, k0: int, k1: int) -> str | None:
+        """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k."""
+        pack, mem = _PACK.pack_into, self.mem
+        plant, controller, sensors = self.plant, self.controller, self.sensors
+        o = plant.obs
+        step_plant, step_ctrl, health = plant.step, controller.step, plant.health
+        noisy = sensors.active
+        ba, bt = (sensors.ba, sensors.bt) if noisy else (0.0, 0.0)
+        max_error = self.max_error
+        refs = self.ref[k0:k1].tolist()
+        dists = self.dist[k0:k1].tolist()
+        noise = (sensors.chunk(k0, k1) if noisy else None) or [None] * (k1 - k0)
+        for k, rk, (dr, dl), nz in zip(range(k0, k1), refs, dists, noise, strict=True):
+            self.k = k
+            tr, tl = step_ctrl(o, rk)
+            pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
+                 tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
+                 controller.estimate_r, controller.estimate_l)
+            step_plant(tr, tl, dr, dl)
+            if noisy:
+                # Sensors.apply, inlined (same operations in the same order).
+                if nz is not None:
+                    o.ar += nz[0]
+                    o.al += nz[1]
+                    o.tr += nz[2]
+                    o.tl += nz[3]
+                o.ar += ba
+                o.al += ba
+                o.tr += bt
+                o.tl += bt
+            if k % CHECK_EVERY == 0:
+                why = health()
+                if why is None and not (abs(rk[0] - o.px) <= max_error
+                                        and abs(rk[1] - o.py) <= max_error):
+                    why = too_far(max_error)
+                if why is not None:
+                    return why
+                self.last_good = k
+        return None
+
+
+def too_far(max_error: float) -> str:
+    """The reason of a run stopped by divergence.max_error."""
+    return f"tracking error beyond divergence.max_error={max_error:g} m"
+
+
 def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: int,
              max_error: float = math.inf,
              progress: Callable[[int, int], None] | None = None,
-             on_frame: Callable[[int], None] | None = None, frame_every: int = 0) -> LoopResult:
+             on_frame: Callable[[int], None] | None = None, frame_every: int = 0,
+             compiled: bool = True) -> LoopResult:
     """Run n control steps. `on_frame(k)` is called before step k every `frame_every` steps
-    (a video's snapshots); `progress(k, n)` after each chunk."""
+    (a video's snapshots); `progress(k, n)` after each chunk. `compiled=False` keeps the run in
+    Python even where the compiled loop applies (wmr_mj/compiled_loop.py; same bits)."""
     # One row per step: LOG_COLUMNS, then the estimate the controller made at that step (of the
     # step before), shifted into `est` at the end. Rows never reached stay NaN.
     buf = np.full((n, _ROW), np.nan)
-    pack = _PACK.pack_into
-    mem = memoryview(buf).cast("B")  # pack_into writes the doubles straight into buf
-    o = plant.obs
-    step_plant = plant.step
-    step_ctrl = controller.step
-    health = plant.health
-    noisy = sensors.active
-    ba, bt = (sensors.ba, sensors.bt) if noisy else (0.0, 0.0)
+    fast = None
+    if compiled:
+        from wmr_mj.compiled_loop import compile_loop
+
+        fast = compile_loop(plant, controller, sensors, ref, dist, buf, max_error)
+    steps = fast if fast is not None else _PythonSteps(
+        plant, controller, ref, dist, sensors, buf, max_error)
     status, reason, diverged_at = "ok", None, None
     dt = plant.dt
-    k = 0
-    last_good = 0  # the last step at which the health check passed
     if on_frame is None or frame_every <= 0:
         frame_every = 0
+    k = 0
     try:
-        for k0 in range(0, n, _CHUNK):
-            k1 = min(n, k0 + _CHUNK)
-            refs = ref[k0:k1].tolist()
-            dists = dist[k0:k1].tolist()
-            noise = (sensors.chunk(k0, k1) if noisy else None) or [None] * (k1 - k0)
-            for k, rk, (dr, dl), nz in zip(range(k0, k1), refs, dists, noise, strict=True):
-                if frame_every and k % frame_every == 0:
-                    on_frame(k)
-                tr, tl = step_ctrl(o, rk)
-                pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
-                     tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
-                     controller.estimate_r, controller.estimate_l)
-                step_plant(tr, tl, dr, dl)
-                if noisy:
-                    # Sensors.apply, inlined (same operations in the same order).
-                    if nz is not None:
-                        o.ar += nz[0]
-                        o.al += nz[1]
-                        o.tr += nz[2]
-                        o.tl += nz[3]
-                    o.ar += ba
-                    o.al += ba
-                    o.tr += bt
-                    o.tl += bt
-                if k % _CHECK_EVERY == 0:
-                    why = health()
-                    if why is None and not (abs(rk[0] - o.px) <= max_error
-                                            and abs(rk[1] - o.py) <= max_error):
-                        why = f"tracking error beyond divergence.max_error={max_error:g} m"
-                    if why is not None:
-                        # Not o.t: MuJoCo resets its data (and clock) on a bad acceleration.
-                        status, reason, diverged_at = "diverged", why, k * dt
-                        break
-                    last_good = k
-            else:
-                if progress is not None:
-                    progress(k1, n)
-                continue
-            break
+        while k < n:
+            if frame_every and k % frame_every == 0:
+                on_frame(k)
+            # Stop at the end of the progress chunk and before the next frame.
+            k1 = min(n, (k // _CHUNK + 1) * _CHUNK)
+            if frame_every:
+                k1 = min(k1, (k // frame_every + 1) * frame_every)
+            why = steps(k, k1)
+            if why is not None:
+                # Not o.t: MuJoCo resets its data (and clock) on a bad acceleration.
+                status, reason, diverged_at = "diverged", why, steps.k * dt
+                break
+            k = k1
+            if progress is not None and (k % _CHUNK == 0 or k == n):
+                progress(k, n)
     except KeyboardInterrupt:  # SIGINT, and SIGTERM (the CLI turns it into KeyboardInterrupt)
         status, reason = "interrupted", "interrupted by a signal"
         diverged_at = None
     except (ArithmeticError, ValueError) as e:
         # A state gone NaN or infinite between two health checks reaches math.* or the IN table.
-        status, reason, diverged_at = "diverged", f"non-finite state ({e})", k * dt
-    steps = k + 1 if status == "ok" else k
+        status, reason, diverged_at = "diverged", f"non-finite state ({e})", steps.k * dt
+    if fast is not None:
+        fast.sync()
+    k = steps.k
+    last_good = max(steps.last_good, 0)
+    n_steps = k + 1 if status == "ok" else k
     log = buf[:, :_NCOL]
     est = np.full((n, 2), np.nan)
     # Row k holds the estimate made at step k, which is of the disturbance of step k - 1.
@@ -116,4 +154,4 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
         # Rows since the last passed check may hold a state already gone bad (or MuJoCo's reset).
         log[last_good + 1:] = np.nan
         est[last_good:] = np.nan
-    return LoopResult(log, est, steps, status, diverged_at, reason)
+    return LoopResult(log, est, n_steps, status, diverged_at, reason)

@@ -34,6 +34,11 @@ class Sensors:
         else:
             self._noise = None
 
+    @property
+    def noise(self) -> np.ndarray | None:
+        """The noise of every step, (n, 4): accel r, l, torque r, l (None without noise)."""
+        return self._noise
+
     def chunk(self, k0: int, k1: int) -> list[list[float]] | None:
         """Noise rows for steps k0..k1-1 as Python floats (None without noise)."""
         return None if self._noise is None else self._noise[k0:k1].tolist()

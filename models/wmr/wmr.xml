@@ -95,5 +95,9 @@
     <framepos name="chassis_pos" objtype="site" objname="A"/>
     <framequat name="chassis_quat" objtype="site" objname="A"/>
     <framepos name="p_pos" objtype="site" objname="P"/>
+    <!-- contacts of the robot with anything, and with the floor: the difference is the number of
+         its contacts with an environment (roundabout barriers, island), counted by the plant -->
+    <contact name="touch_all" subtree1="chassis" data="found"/>
+    <contact name="touch_floor" subtree1="chassis" geom2="floor" data="found"/>
   </sensor>
 </mujoco>

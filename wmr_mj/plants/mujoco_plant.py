@@ -62,6 +62,8 @@ class MujocoPlant:
         self._stl = int(m.sensor("torque_left").adr[0])
         self._svr = int(m.sensor("speed_right").adr[0])
         self._svl = int(m.sensor("speed_left").adr[0])
+        self._touch_all = int(m.sensor("touch_all").adr[0])
+        self._touch_floor = int(m.sensor("touch_floor").adr[0])
         self._ar, self._al = int(m.actuator("wheel_right").id), int(m.actuator("wheel_left").id)
         # Cached views: MjData's attributes build a new numpy view on each access.
         self._qpos, self._qvel, self._qacc = d.qpos, d.qvel, d.qacc
@@ -72,7 +74,6 @@ class MujocoPlant:
             [i for i in range(m.ngeom) if (m.geom(i).name or "").startswith(env_geom_prefix)],
             dtype=int)
         self._has_env = bool(self._env_geoms.size)
-        self._robot_floor_contacts = 3  # three spheres on a plane: one contact each
         self._d = float(params.d)
         self._in_contact = False
         self._contact_events = 0
@@ -143,39 +144,27 @@ class MujocoPlant:
         qfrc[self._vr] = dist_r
         qfrc[self._vl] = dist_l
         _mj_step(self.model, self.data)
-        if self._has_env and self.data.ncon != self._robot_floor_contacts:
-            self._count_contacts()
         o = self.obs
         # .item() returns a Python float: every later operation on it is plain float arithmetic
         # (a numpy scalar costs several times as much per operation, downstream too).
         qacc = self._qacc
         o.ar = qacc.item(self._vr)
         o.al = qacc.item(self._vl)
-        self._observe()
+        s = self._observe()
+        if self._has_env:
+            self._count_contact(s[self._touch_all] > s[self._touch_floor])
 
-    def _observe(self) -> None:
+    def _observe(self) -> list[float]:
         # One tolist() per array: a list of Python floats costs about as much as two numpy
         # scalar reads and makes all the arithmetic below (and in the controller) float-only.
-        o, q, s = self.obs, self._qpos.tolist(), self._sens.tolist()
+        o, s = self.obs, self._sens.tolist()
         o.t = self.data.time
-        x, y = q[0], q[1]
-        o.x, o.y = x, y
-        w, qx, qy, qz = q[3], q[4], q[5], q[6]  # the free joint's quaternion
-        yaw = atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        # Unwrap against the previous heading: controllers and metrics need a continuous phi.
-        phi = o.phi
-        phi += (yaw - phi + math.pi) % _TWO_PI - math.pi
-        o.phi = phi
-        d = self._d
-        o.px = x + d * cos(phi)
-        o.py = y + d * sin(phi)
-        o.wr, o.wl = s[self._svr], s[self._svl]
-        o.tr, o.tl = s[self._str], s[self._stl]
+        (o.x, o.y, o.phi, o.px, o.py, o.wr, o.wl, o.tr, o.tl) = observe(
+            self._qpos.tolist(), s, o.phi, self._d, self._svr, self._svl, self._str, self._stl)
+        return s
 
-    def _count_contacts(self) -> None:
-        d = self.data
-        geoms = d.contact.geom[: d.ncon]
-        touching = bool(np.isin(geoms, self._env_geoms).any())
+    def _count_contact(self, touching: bool) -> None:
+        """Count a step touching the environment, and a contact event where one begins."""
         if touching:
             self.contact_steps += 1
             if not self._in_contact:
@@ -200,6 +189,19 @@ class MujocoPlant:
     def qpos(self) -> np.ndarray:
         """A copy of the full configuration (for rendering a frame later)."""
         return self.data.qpos.copy()
+
+
+def observe(q, s, phi: float, d: float, svr: int, svl: int, str_: int, stl: int
+            ) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """What the sensors read from qpos `q` and sensordata `s`: x, y, phi of A, P, the wheel
+    speeds and the motor torques. `phi` is the last heading: the new one is unwrapped against it
+    (controllers and metrics need a continuous phi). Plain scalar code, also compiled as it is
+    by the compiled loop (the same bits)."""
+    x, y = q[0], q[1]
+    w, qx, qy, qz = q[3], q[4], q[5], q[6]  # the free joint's quaternion
+    yaw = atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    phi += (yaw - phi + math.pi) % _TWO_PI - math.pi
+    return (x, y, phi, x + d * cos(phi), y + d * sin(phi), s[svr], s[svl], s[str_], s[stl])
 
 
 def _yaw(quat: np.ndarray) -> float:

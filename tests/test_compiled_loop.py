@@ -1,0 +1,131 @@
+"""The compiled loop against the Python loop: the same run gives the same bits, whichever way
+it ends; runs the kernels do not cover fall back to Python."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.inertia import ConstantInertia
+from controllers.tracking import TrackingController
+from wmr_mj.build import build
+from wmr_mj.compiled_loop import OBS, compile_loop
+from wmr_mj.loop import run_loop
+from wmr_mj.scenario import resolve
+
+_SLOW_CIRCLE = {"trajectory.period": 360.0}  # a 0 period means the run's own short duration
+
+CASES = {
+    "mujoco-pd-afc-noise": {"plant": "mujoco", "disturbance.name": "none", "duration": 1.0,
+                            "sensors.accel_noise_std": 0.01, "sensors.torque_bias": 0.1,
+                            **_SLOW_CIRCLE},
+    "mujoco-position-filter": {"plant": "mujoco", "disturbance.name": "none", "duration": 1.0,
+                               "controller.form": "position",
+                               "controller.accel_filter_hz": 20.0,
+                               "_constant_inertia": (0.2, 0.3),
+                               "trajectory.name": "leaf", **_SLOW_CIRCLE},
+    "mujoco-paper-diverges": {"plant": "mujoco", "controller.name": "afc", "duration": 0.5},
+    "mujoco-max-error": {"plant": "mujoco", "controller.name": "pd", "disturbance.name": "none",
+                         "duration": 1.0, "divergence.max_error": 1e-4},
+    "analytic-pd-paper": {"plant": "analytic", "controller.name": "pd", "duration": 2.0},
+    "analytic-afc-noise": {"plant": "analytic", "controller.name": "afc", "duration": 2.0,
+                           "sensors.accel_noise_std": 0.01, "sensors.torque_noise_std": 0.1},
+}
+
+
+def _run(overrides: dict, compiled: bool, **kw):
+    overrides = dict(overrides)
+    constant = overrides.pop("_constant_inertia", None)
+    parts = build(resolve(overrides=overrides))
+    if constant is not None:
+        parts.controller.inertia = ConstantInertia(*constant)
+    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors,
+                   parts.n, max_error=float(parts.scenario["divergence"]["max_error"]),
+                   compiled=compiled, **kw)
+    return parts, res
+
+
+def _same(a, b) -> None:
+    (pa, ra), (pb, rb) = a, b
+    assert np.array_equal(ra.log, rb.log, equal_nan=True)
+    assert np.array_equal(ra.estimate, rb.estimate, equal_nan=True)
+    assert (ra.status, ra.reason, ra.diverged_at, ra.steps) == (
+        rb.status, rb.reason, rb.diverged_at, rb.steps)
+    # After the run the objects read as the Python loop leaves them.
+    oa, ob = pa.plant.obs.as_dict(), pb.plant.obs.as_dict()
+    assert oa.keys() == ob.keys() and all(
+        oa[k] == ob[k] or (math.isnan(oa[k]) and math.isnan(ob[k])) for k in oa)
+    assert np.array_equal(pa.controller.state, pb.controller.state, equal_nan=True)
+    assert pa.plant.env_contacts == pb.plant.env_contacts
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_compiled_and_python_loops_give_the_same_bits(name):
+    over = CASES[name]
+    compiled = _run(over, True)
+    assert compile_loop(compiled[0].plant, compiled[0].controller, compiled[0].sensors,
+                        compiled[0].ref, compiled[0].dist, np.zeros((compiled[0].n, 16)),
+                        math.inf) is not None
+    _same(compiled, _run(over, False))
+    status = compiled[1].status
+    if "diverges" in name or "max-error" in name:
+        assert status == "diverged"
+    else:
+        assert status == "ok"
+
+
+def test_contacts_with_the_environment_are_counted_alike():
+    # The island collision of tests/test_restricted_environment.py, over its first 3 s.
+    over = {"trajectory.name": "roundabout", "trajectory.offset": 3.0, "plant": "mujoco",
+            "disturbance.name": "none", "duration": 3.0}
+    compiled = _run(over, True)
+    _same(compiled, _run(over, False))
+    assert compiled[0].plant.env_contacts > 0
+
+
+def test_video_frames_are_taken_at_the_same_steps():
+    over = CASES["mujoco-pd-afc-noise"]
+    seen: dict[bool, list[tuple[int, float]]] = {True: [], False: []}
+    for compiled in (True, False):
+        parts = build(resolve(overrides=over))
+
+        def frame(k: int, parts=parts, compiled=compiled) -> None:
+            seen[compiled].append((k, float(parts.plant.qpos()[0])))
+
+        run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, parts.n,
+                 on_frame=frame, frame_every=33, compiled=compiled)
+    assert seen[True] == seen[False]
+    assert [k for k, _ in seen[True]] == list(range(0, 1000, 33))
+
+
+def test_runs_the_kernels_do_not_cover_take_the_python_loop(monkeypatch):
+    parts = build(resolve(overrides={"plant": "analytic", "duration": 0.1}))
+    args = (parts.sensors, parts.ref, parts.dist, np.zeros((parts.n, 16)), math.inf)
+    assert compile_loop(parts.plant, parts.controller, *args) is not None
+
+    class Custom(TrackingController):  # may override step: the kernel would bypass it
+        pass
+
+    custom = Custom(parts.params, parts.controller.inertia, parts.plant.dt)
+    assert compile_loop(parts.plant, custom, *args) is None
+
+    class MyInertia:
+        def estimate(self, phi: float) -> tuple[float, float]:
+            return 0.2, 0.2
+
+    parts.controller.inertia = MyInertia()
+    assert compile_loop(parts.plant, parts.controller, *args) is None
+    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, parts.n)
+    assert res.status == "ok" and np.all(res.log[:, 12] == 0.2)
+
+    monkeypatch.setenv("WMR_MJ_NO_COMPILE", "1")
+    fresh = build(resolve(overrides={"plant": "analytic", "duration": 0.1}))
+    assert compile_loop(fresh.plant, fresh.controller, *args) is None
+
+
+def test_obs_layout_is_the_observation():
+    from wmr_mj.plants.base import Observation
+
+    assert OBS == Observation.__slots__

@@ -1,0 +1,142 @@
+"""Which runs take the compiled loop, and the glue between it and the plant and controller
+objects.
+
+For the built-in cascade (`TrackingController` with the fuzzy or a constant IN) on the built-in
+plants, run_loop hands chunks of steps to a compiled kernel (wmr_mj/kernels.py) instead of
+stepping in Python. While a run is in a kernel its state lives in arrays here (the observation
+as `OBS`, the controller's state, the contact counters); `sync` puts it back on the objects, so
+that after run_loop they read as the Python loop leaves them.
+
+Any other controller, plant, sensor model or IN estimator (a user's), numba missing, or
+WMR_MJ_NO_COMPILE=1: `compile_loop` gives None and the Python loop runs. Both paths give the
+same bits (tests/test_compiled_loop.py).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+
+# The observation as an array, in Observation.__slots__ order.
+OBS = ("t", "x", "y", "phi", "px", "py", "wr", "wl", "ar", "al", "tr", "tl")
+# What a kernel returns: it ran to the chunk's end, the plant's health check failed (the caller
+# asks the plant why), or the tracking error passed divergence.max_error.
+DONE, UNHEALTHY, TOO_FAR = 0, 1, 2
+# Slots of the integer array `pos`, which outlives an exception raised inside a kernel.
+K, LAST_GOOD, IN_CONTACT, EVENTS, CONTACT_STEPS = range(5)
+
+
+class CompiledSteps:
+    """Steps k0..k1-1 of one run through a compiled chunk; the state lives in arrays here while
+    it runs and goes back to the plant and controller objects by `sync`."""
+
+    def __init__(self, plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
+                 buf: np.ndarray, max_error: float) -> None:
+        from wmr_mj import kernels
+        from wmr_mj.plants.mujoco_plant import MujocoPlant
+
+        self.plant, self.controller = plant, controller
+        self._max_error = float(max_error)
+        o = plant.obs
+        self.ob = np.array([getattr(o, f) for f in OBS], dtype=float)
+        self.st = np.array(controller.state, dtype=float)
+        self.pos = np.zeros(5, dtype=np.int64)
+        self.pos[LAST_GOOD] = -1
+        noise = sensors.noise
+        common = (self.ob, controller.constants, self.st, controller.inertia.table,
+                  np.ascontiguousarray(ref, dtype=float), np.ascontiguousarray(dist, dtype=float),
+                  np.zeros((0, 4)) if noise is None else noise, bool(sensors.active),
+                  float(sensors.ba), float(sensors.bt), buf, float(max_error), self.pos)
+        if isinstance(plant, MujocoPlant):
+            m, d = plant.model, plant.data
+            self.pos[IN_CONTACT] = int(plant._in_contact)
+            self.pos[EVENTS] = plant._contact_events
+            self.pos[CONTACT_STEPS] = plant.contact_steps
+            ix = np.array([plant._ar, plant._al, plant._vr, plant._vl, plant._svr, plant._svl,
+                           plant._str, plant._stl, plant._touch_all, plant._touch_floor,
+                           int(plant._has_env)], dtype=np.int64)
+            from wmr_mj.plants.mujoco_plant import _BAD_WARNINGS
+
+            bad = np.array([int(w) for w in _BAD_WARNINGS], dtype=np.int64)
+            fn = kernels.mujoco_chunk
+            self._args = (m._address, d._address, float(m.opt.timestep), plant._qpos,
+                          plant._qacc, plant._sens, plant._ctrl, plant._qfrc,
+                          d.warning.number, bad, ix,
+                          float(plant._d)) + common
+        else:
+            from wmr_mj.plants.analytic import _LIMIT
+
+            fn = kernels.analytic_chunk
+            self._args = (plant._s, plant._k, float(plant.dt), _LIMIT) + common
+        self._fn = fn
+        # Compile now (a zero-step chunk), not inside run_loop, whose handler would take a
+        # compile error for a diverged run.
+        fn(0, 0, *self._args)
+
+    def __call__(self, k0: int, k1: int) -> str | None:
+        """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k
+        (as wmr_mj/loop.py's Python steps)."""
+        from wmr_mj.loop import too_far
+
+        code = self._fn(k0, k1, *self._args)
+        if code == UNHEALTHY:
+            self.sync()  # the plant's health() reads its observation
+            return self.plant.health() or "non-finite state"
+        if code == TOO_FAR:
+            return too_far(self._max_error)
+        return None
+
+    @property
+    def k(self) -> int:
+        """The step being run when the chunk returned (or raised)."""
+        return int(self.pos[K])
+
+    @property
+    def last_good(self) -> int:
+        return int(self.pos[LAST_GOOD])
+
+    def sync(self) -> None:
+        """Put the state back on the plant's observation and the controller (as the Python loop
+        leaves them)."""
+        from wmr_mj.plants.mujoco_plant import MujocoPlant
+
+        o, ob = self.plant.obs, self.ob.tolist()
+        for f, v in zip(OBS, ob, strict=True):
+            setattr(o, f, v)
+        c = self.controller
+        c.state[:] = self.st.tolist()
+        c.estimate_r, c.estimate_l = c.state[5], c.state[6]
+        p = self.plant
+        if isinstance(p, MujocoPlant):
+            o.t = p.data.time
+            p._in_contact = bool(self.pos[IN_CONTACT])
+            p._contact_events = int(self.pos[EVENTS])
+            p.contact_steps = int(self.pos[CONTACT_STEPS])
+
+
+def compile_loop(plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
+                 buf: np.ndarray, max_error: float) -> CompiledSteps | None:
+    """The compiled steps for this run, or None where the Python loop must run it."""
+    from controllers.inertia import ConstantInertia, FuzzyInertia
+    from controllers.tracking import TrackingController
+    from wmr_mj.plants.analytic import AnalyticPlant
+    from wmr_mj.plants.mujoco_plant import MujocoPlant
+    from wmr_mj.sensors import Sensors
+
+    if os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0"):
+        return None
+    if importlib.util.find_spec("numba") is None:
+        return None
+    # Exact types: a subclass may override a step the compiled chunk would bypass.
+    if type(controller) is not TrackingController or type(sensors) is not Sensors:
+        return None
+    if type(controller.inertia) not in (FuzzyInertia, ConstantInertia):
+        return None
+    if type(plant) is AnalyticPlant:
+        if not plant.compiled:
+            return None
+    elif type(plant) is not MujocoPlant:
+        return None
+    return CompiledSteps(plant, controller, sensors, ref, dist, buf, max_error)

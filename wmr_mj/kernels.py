@@ -1,0 +1,157 @@
+"""The compiled loop's kernels: one numba function per plant that runs a chunk of control steps
+(IN table, cascade, log row, plant step, sensor noise, health check) without returning to
+Python.
+
+Nothing here is a second copy of the physics or the control. A kernel calls the very functions
+the Python loop calls (`table_lookup`, `cascade_step`, `observe`, `ode3_step`), compiled as they
+are, and MuJoCo's own `mj_step` through its C entry point on the same MjModel and MjData. What a
+kernel adds is the glue the Python loop does with attributes, in the same order: that of
+`_PythonSteps` in wmr_mj/loop.py. Change one, change the other (tests/test_compiled_loop.py
+compares them to the bit).
+
+Importing this module imports numba and compiles nothing; the first call compiles, or loads
+numba's cache beside this file.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import llvmlite.binding as llvm
+import mujoco
+import numba
+
+from controllers.inertia import table_lookup
+from controllers.tracking import cascade_step
+from wmr_mj.compiled_loop import (
+    CONTACT_STEPS,
+    DONE,
+    EVENTS,
+    IN_CONTACT,
+    LAST_GOOD,
+    TOO_FAR,
+    UNHEALTHY,
+    K,
+)
+from wmr_mj.loop import CHECK_EVERY
+from wmr_mj.plants.analytic import compiled_ode3_step
+from wmr_mj.plants.mujoco_plant import observe
+
+# The JIT resolves mj_step by name in the libmujoco the mujoco package loaded: the compiled call
+# is the one the bindings make, with the same process-wide state (warning handler, plugins).
+llvm.load_library_permanently(
+    str(Path(mujoco.__file__).parent / f"libmujoco.so.{mujoco.__version__}"))
+# mj_step(const mjModel* m, mjData* d), the pointers passed as integers (MjModel._address).
+_mj_step = numba.types.ExternalFunction(
+    "mj_step", numba.types.void(numba.types.intp, numba.types.intp))
+
+_jit = numba.njit(cache=True)
+_lookup = _jit(table_lookup)
+_cascade = _jit(cascade_step)
+_observe = _jit(observe)
+_ode3 = compiled_ode3_step()
+
+
+@_jit
+def _control(k, ob, g, st, tab, ref, dist, buf):
+    """The controller's half of step k: IN, torques and the log row. Returns the motor and the
+    disturbance torques for the plant."""
+    phi = ob[3]
+    inr, inl = _lookup(phi, tab[0], tab[1], tab[2], tab[3], tab[4], tab[5])
+    rk = ref[k]
+    tau_r, tau_l = _cascade(g, st, phi, ob[6], ob[7], ob[4], ob[5], ob[8], ob[9], ob[10],
+                            ob[11], rk[0], rk[1], rk[2], rk[3], rk[4], rk[5], inr, inl)
+    dr, dl = dist[k, 0], dist[k, 1]
+    row = buf[k]
+    # LOG_COLUMNS, then the estimate made at this step (wmr_mj/loop.py).
+    row[0], row[1], row[2], row[3], row[4], row[5] = ob[0], ob[4], ob[5], ob[1], ob[2], ob[3]
+    row[6], row[7], row[8], row[9], row[10], row[11] = ob[6], ob[7], tau_r, tau_l, dr, dl
+    row[12], row[13], row[14], row[15] = inr, inl, st[5], st[6]
+    return tau_r, tau_l, dr, dl
+
+
+@_jit
+def _sense(k, ob, noise, noisy, ba, bt):
+    """Sensors.apply: the noise of step k, then the biases."""
+    if noisy:
+        if noise.shape[0]:
+            ob[8] += noise[k, 0]
+            ob[9] += noise[k, 1]
+            ob[10] += noise[k, 2]
+            ob[11] += noise[k, 3]
+        ob[8] += ba
+        ob[9] += ba
+        ob[10] += bt
+        ob[11] += bt
+
+
+@_jit
+def _too_far(rk, ob, max_error):
+    return not (abs(rk[0] - ob[4]) <= max_error and abs(rk[1] - ob[5]) <= max_error)
+
+
+@_jit
+def mujoco_chunk(k0, k1, ma, da, dt, qpos, qacc, sens, ctrl, qfrc, warn, bad, ix, d, ob, g,
+                 st, tab, ref, dist, noise, noisy, ba, bt, buf, max_error, pos):
+    """Steps k0..k1-1 on MuJoCo (MujocoPlant.step). ix: actuator r, l; wheel dof r, l;
+    sensordata of speed r, l, torque r, l, touch_all, touch_floor; 1 with an environment.
+    warn is a live view of MuJoCo's warning counters, bad the ones that end a run."""
+    for k in range(k0, k1):
+        pos[K] = k
+        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf)
+        ctrl[ix[0]] = tau_r
+        ctrl[ix[1]] = tau_l
+        qfrc[ix[2]] = dr
+        qfrc[ix[3]] = dl
+        _mj_step(ma, da)
+        ob[8] = qacc[ix[2]]
+        ob[9] = qacc[ix[3]]
+        # MuJoCo's clock is time += timestep; a reset on a bad acceleration is caught below and
+        # sync() reads the real clock back.
+        ob[0] += dt
+        (ob[1], ob[2], ob[3], ob[4], ob[5], ob[6], ob[7], ob[10], ob[11]) = _observe(
+            qpos, sens, ob[3], d, ix[4], ix[5], ix[6], ix[7])
+        if ix[10]:  # MujocoPlant._count_contact
+            if sens[ix[8]] > sens[ix[9]]:
+                pos[CONTACT_STEPS] += 1
+                if not pos[IN_CONTACT]:
+                    pos[EVENTS] += 1
+                pos[IN_CONTACT] = 1
+            else:
+                pos[IN_CONTACT] = 0
+        _sense(k, ob, noise, noisy, ba, bt)
+        if k % CHECK_EVERY == 0:  # MujocoPlant.health, then the error bound
+            for w in bad:
+                if warn[w] > 0:
+                    return UNHEALTHY
+            if not (math.isfinite(ob[1]) and math.isfinite(ob[2])
+                    and math.isfinite(ob[6]) and math.isfinite(ob[7])):
+                return UNHEALTHY
+            if _too_far(ref[k], ob, max_error):
+                return TOO_FAR
+            pos[LAST_GOOD] = k
+    return DONE
+
+
+@_jit
+def analytic_chunk(k0, k1, s, kc, dt, limit, ob, g, st, tab, ref, dist, noise, noisy, ba, bt,
+                   buf, max_error, pos):
+    """Steps k0..k1-1 on the analytic plant (AnalyticPlant.step); s its state, kc its
+    constants."""
+    for k in range(k0, k1):
+        pos[K] = k
+        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf)
+        (ob[1], ob[2], ob[3], ob[6], ob[7], ob[8], ob[9], ob[4], ob[5]) = _ode3(
+            s, kc, tau_r + dr, tau_l + dl)
+        ob[0] += dt
+        ob[10], ob[11] = tau_r, tau_l
+        _sense(k, ob, noise, noisy, ba, bt)
+        if k % CHECK_EVERY == 0:  # AnalyticPlant.health, then the error bound
+            for v in s:
+                if not math.isfinite(v) or abs(v) > limit:
+                    return UNHEALTHY
+            if _too_far(ref[k], ob, max_error):
+                return TOO_FAR
+            pos[LAST_GOOD] = k
+    return DONE
