@@ -10,6 +10,11 @@ that after run_loop they read as the Python loop leaves them.
 Any other controller, plant, sensor model or IN estimator (a user's), numba missing, or
 WMR_MJ_NO_COMPILE=1: `compile_loop` gives None and the Python loop runs. Both paths give the
 same bits (tests/test_compiled_loop.py).
+
+One difference in kind: a MuJoCo *fatal* error inside a kernel (mju_error, such as an arena
+overflow) ends the process with MuJoCo's own one-line message and exit status 1, where the
+bindings would raise mujoco.FatalError. This robot never comes near it: a run into the
+roundabout's island uses 20 kB of its 14 MB arena (10 contacts at most).
 """
 
 from __future__ import annotations
