@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -36,6 +37,8 @@ class LoopResult:
     status: str            # "ok" | "diverged" | "interrupted"
     diverged_at: float | None
     reason: str | None
+    compiled: bool = False  # run by the compiled loop (wmr_mj/compiled_loop.py)
+    compile_s: float = 0.0  # of the wall time: compiling the kernels or loading numba's cache
 
 
 class _PythonSteps:
@@ -108,10 +111,12 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     # step before), shifted into `est` at the end. Rows never reached stay NaN.
     buf = np.full((n, _ROW), np.nan)
     fast = None
+    t0 = time.perf_counter()
     if compiled:
         from wmr_mj.compiled_loop import compile_loop
 
         fast = compile_loop(plant, controller, sensors, ref, dist, buf, max_error)
+    compile_s = time.perf_counter() - t0 if fast is not None else 0.0
     steps = fast if fast is not None else _PythonSteps(
         plant, controller, ref, dist, sensors, buf, max_error)
     status, reason, diverged_at = "ok", None, None
@@ -154,4 +159,5 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
         # Rows since the last passed check may hold a state already gone bad (or MuJoCo's reset).
         log[last_good + 1:] = np.nan
         est[last_good:] = np.nan
-    return LoopResult(log, est, n_steps, status, diverged_at, reason)
+    return LoopResult(log, est, n_steps, status, diverged_at, reason, fast is not None,
+                      compile_s)
