@@ -30,7 +30,29 @@ def test_run_writes_the_contract_files(tmp_path):
     ts = np.load(out / "timeseries.npz")
     assert {"t", "ref", "p", "pose", "wheel_speed", "torque", "disturbance", "estimate",
             "inertia"} <= set(ts.files)
-    assert ts["p"].shape == (1000, 2)
+    # output.timeseries_hz = 100 by default: every 10th of the 1000 control steps
+    assert ts["p"].shape == (100, 2)
+    assert float(ts["dt"]) == pytest.approx(0.01) and int(ts["stride"]) == 10
+    np.testing.assert_allclose(ts["t"], np.arange(100) * 0.01, atol=1e-9)
+    assert m["timeseries"] == {"hz": pytest.approx(100.0), "dt": pytest.approx(0.01),
+                               "stride": 10, "rows": 100}
+
+
+def test_timeseries_rate_decimates_the_file_not_the_metrics(tmp_path):
+    full, dec = tmp_path / "full", tmp_path / "dec"
+    common = [*RUN, "--plant", "analytic", "--no-rerun"]
+    assert main([*common, "--out", str(full), "--set", "output.timeseries_hz=0"]) == 0
+    assert main([*common, "--out", str(dec), "--set", "output.timeseries_hz=50"]) == 0
+    zf, zd = np.load(full / "timeseries.npz"), np.load(dec / "timeseries.npz")
+    assert len(zf["t"]) == 1000 and int(zf["stride"]) == 1 and float(zf["dt"]) == 0.001
+    assert len(zd["t"]) == 50 and int(zd["stride"]) == 20
+    for k in ("t", "ref", "p", "pose", "wheel_speed", "torque", "disturbance", "estimate",
+              "inertia"):
+        np.testing.assert_array_equal(zd[k], zf[k][::20], err_msg=k)  # rows 0, 20, 40, ...
+    mf = json.loads((full / "metrics.json").read_text())
+    md = json.loads((dec / "metrics.json").read_text())
+    assert mf["metrics"] == md["metrics"]  # computed from the full-rate log either way
+    assert md["scenario"]["output"]["timeseries_hz"] == 50
 
 
 def test_scenario_toml_repeats_the_run_exactly(tmp_path):
@@ -55,6 +77,9 @@ def test_scenario_toml_repeats_the_run_exactly(tmp_path):
     (["run", "--config", "/nonexistent.toml"], "--config"),
     (["run", "--duration", "1", "--dt", "2"], "dt"),
     (["validate", "--profile", "zigzag"], "--profile"),
+    (["run", "--set", "output.timeseries_hz=-1"], "output.timeseries_hz"),
+    (["run", "--set", "output.timeseries_hz=fast"], "output.timeseries_hz"),
+    (["run", "--set", "output.timeseries_hz=inf"], "output.timeseries_hz"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     r = _cli(*args)

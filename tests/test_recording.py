@@ -238,3 +238,36 @@ def _timed(fn, *args) -> float:  # noqa: ANN001 - test helper
     t0 = time.perf_counter()
     fn(*args)
     return time.perf_counter() - t0
+
+
+def _reference_points(path: Path, trajectory: str) -> int:
+    from rerun.chunk import RrdReader
+
+    stream = RrdReader(str(path)).stream().filter(content=f"/world/reference/{trajectory}")
+    return sum(len(c.to_record_batch().column("LineStrips3D:strips").flatten().flatten())
+               for c in stream)
+
+
+@pytest.mark.parametrize("diverge_at,with_dt", [(5.0, False), (0.0005, True)])
+def test_reference_is_decimated_when_times_end_in_nan(tmp_path: Path, diverge_at: float,
+                                                      with_dt: bool) -> None:
+    # As the control loop leaves a diverged run: t NaN past the divergence, the reference whole.
+    # Diverged after one row, only the log's own dt (as timeseries.npz has it) gives the spacing.
+    meta, log = synthetic_run(duration=20.0, diverge_at=diverge_at)
+    k = int(round(diverge_at / DT)) + 1
+    log["t"] = log["t"].copy()
+    log["t"][k:] = np.nan
+    if with_dt:
+        log["dt"] = np.float64(DT)
+    path = tmp_path / "d.rrd"
+    record_runs(path, [(meta, log)], decimate_to_hz=50.0)
+    assert _reference_points(path, "circle") == 1001  # 20 s at 50 Hz, not 20,001 points
+
+
+@pytest.mark.parametrize("dt,hz,stride", [(1e-3, 50.0, 20), (1e-3, 100.0, 10), (1e-3, 0.0, 1),
+                                          (1e-3, None, 1), (1e-3, 5000.0, 1), (3e-3, 100.0, 3),
+                                          (float("nan"), 50.0, 1)])
+def test_stride_for(dt: float, hz: float | None, stride: int) -> None:
+    from wmr_mj.outputs.recording import stride_for
+
+    assert stride_for(dt, hz) == stride

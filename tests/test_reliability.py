@@ -112,8 +112,9 @@ def test_diverged_run_writes_strict_json_and_keeps_its_log(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_run_stops_fast_and_claims_nothing(tmp_path, sig):
     out = tmp_path / "i"
-    # MuJoCo, 1000 s: about 12 s of loop on an idle machine, so that 6 s falls inside it.
-    proc = subprocess.Popen([*PY, "run", "--plant", "mujoco", "--duration", "1000",
+    # MuJoCo, 2000 s: about 17 s of the compiled loop on an idle machine, so that 6 s falls
+    # inside it.
+    proc = subprocess.Popen([*PY, "run", "--plant", "mujoco", "--duration", "2000",
                              "--disturbance", "none", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(6.0)  # past start-up, inside the loop
@@ -135,13 +136,15 @@ def test_interrupted_paper_resumes_only_what_is_missing(tmp_path):
     out = tmp_path / "p"
     cfg = tmp_path / "base.toml"
     cfg.write_text('[trajectory]\nname = "circle"\nperiod = 360.0\n')
+    # MuJoCo: 1000 s of the analytic plant's compiled loop take about a second, which may end
+    # before the signal.
     args = ["paper", "--config", str(cfg), "--trajectories", "circle", "--controllers", "pd",
-            "--disturbances", "none", "--plants", "analytic", "--out", str(out)]
+            "--disturbances", "none", "--plants", "mujoco", "--out", str(out)]
     # First a complete short matrix, then a longer one (a different scenario) interrupted.
     assert main([*args, "--duration", "1", "--jobs", "1"]) == 0
     proc = subprocess.Popen([*PY, *args, "--duration", "1000", "--jobs", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    run_dir = out / "circle-pd-none-analytic"
+    run_dir = out / "circle-pd-none-mujoco"
     # Signal once the long run has begun (it first removes the short run's metrics.json): a
     # fixed sleep would race a run that takes only seconds on an idle machine.
     deadline = time.monotonic() + 60.0
@@ -152,7 +155,7 @@ def test_interrupted_paper_resumes_only_what_is_missing(tmp_path):
     proc.wait(timeout=30)
     assert proc.returncode != 0
     m = run_dir / "metrics.json"
-    # The 1 s run's report was removed when the 200 s run began: nothing vouches for new files.
+    # The 1 s run's report was removed when the 1000 s run began: nothing vouches for new files.
     assert not m.exists() or _strict(m.read_text())["status"] == "interrupted"
     summary = list(csv.DictReader((out / "summary.csv").open()))
     assert summary[0]["status"] == "ok"  # the summary of the finished matrix is intact

@@ -3,17 +3,23 @@
 import json
 
 import numpy as np
+import pytest
 
 from wmr_mj.cli import main
 from wmr_mj.outputs.recording import entity_paths, read_series
 
 
-def test_run_rrd_holds_the_runs_series(tmp_path):
+@pytest.mark.parametrize("hz,stride", [(None, 10), ("0", 1), ("25", 40)])
+def test_run_rrd_holds_the_runs_series(tmp_path, hz, stride):
+    """The recording's rows are the full-rate log's rows 0, 20, 40, ... whatever the npz rate:
+    made from the npz's rows when they include them (100 Hz, full rate), else from the log."""
     out = tmp_path / "r"
+    extra = [] if hz is None else ["--set", f"output.timeseries_hz={hz}"]
     assert main(["run", "--plant", "analytic", "--duration", "2", "--set",
-                 "trajectory.period=360", "--out", str(out)]) == 0
+                 "trajectory.period=360", "--out", str(out), *extra]) == 0
     rrd = out / "run.rrd"
     ts = np.load(out / "timeseries.npz")
+    assert int(ts["stride"]) == stride and len(ts["t"]) == 2000 // stride
     entities = entity_paths(rrd)
     base = "plots/circle/paper/analytic/pd-afc"
     for e in ("err_x", "err_y", "err_pos", "torque/right", "disturbance/left", "estimate/right",
@@ -23,10 +29,12 @@ def test_run_rrd_holds_the_runs_series(tmp_path):
     t, err_x = read_series(rrd, f"{base}/err_x")
     # 2 s at 1 ms decimated to 50 Hz: every 20th of 2000 samples.
     assert len(t) == 100
-    idx = np.arange(0, 2000, 20)
-    expected = ts["ref"][idx, 0] - ts["p"][idx, 0]
-    np.testing.assert_allclose(err_x, expected, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(t, ts["t"][idx], atol=1e-9)
+    np.testing.assert_allclose(t, np.arange(0, 2000, 20) * 1e-3, atol=1e-9)
+    if 20 % stride == 0:  # the npz holds the recorded rows: they agree
+        idx = np.arange(0, 2000 // stride, 20 // stride)
+        expected = ts["ref"][idx, 0] - ts["p"][idx, 0]
+        np.testing.assert_allclose(err_x, expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(t, ts["t"][idx], atol=1e-9)
 
 
 def test_run_video_writes_an_mp4_of_the_configured_size_and_count(tmp_path):

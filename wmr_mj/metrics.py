@@ -1,8 +1,13 @@
 """Track errors, effort, collisions and the AFC estimate's error, from a run's log.
 
-Computed at the full control rate (recordings may be decimated; metrics never are). Errors are
-reference minus actual for the tracked point P. Over a diverged run, only the rows before the
-divergence count.
+Computed at the full control rate (recordings and timeseries.npz may be decimated; metrics never
+are). Errors are reference minus actual for the tracked point P. Over a diverged run, only the
+rows before the divergence count.
+
+Beyond the contract's METRIC_KEYS (the columns of summary.csv and sweep.csv), metrics.json holds
+`net_torque_p99` and `net_torque_max`: the 99th percentile and the maximum over the run of
+|tau + tau_d| per wheel (N m, both wheels pooled), what the hinge passes on to the floor. A
+maximum needs every step: from a decimated file it would miss the peaks.
 """
 
 from __future__ import annotations
@@ -23,6 +28,20 @@ def _rms(a: np.ndarray) -> float:
         return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
 
 
+def _finite_rows(*arrays: np.ndarray) -> np.ndarray | slice:
+    """The rows in which every array is finite: slice(None) when all of them are (the common
+    case), else a boolean mask.
+
+    Whole-array tests first: per-row tests and masked copies of the interleaved full-rate log
+    cost about 0.1 s for 360 s, and a slice selects the same values in the same order."""
+    if all(np.isfinite(a).all() for a in arrays):
+        return slice(None)
+    rows = np.ones(len(arrays[0]), dtype=bool)
+    for a in arrays:
+        rows &= np.isfinite(a).all(axis=1) if a.ndim > 1 else np.isfinite(a)
+    return rows
+
+
 def footprint_points(pose: np.ndarray, rear: float, front: float, half_width: float,
                      per_side: int = 5) -> np.ndarray:
     """(n, m, 2) points on the outline of the chassis rectangle at each pose (x, y, phi)."""
@@ -37,11 +56,28 @@ def footprint_points(pose: np.ndarray, rear: float, front: float, half_width: fl
     return np.stack([wx, wy], axis=-1)
 
 
+def net_torque_stats(torque: np.ndarray, disturbance: np.ndarray
+                     ) -> tuple[float | None, float | None]:
+    """(99th percentile, max) of |torque + disturbance| over the finite rows; None if none."""
+    # Wheel by wheel, into a (wheels, n) array: the log's columns are interleaved, and numpy
+    # walks a (n, 2) view two elements at a time (twice as slow over 360k rows).
+    net = np.empty((torque.shape[1], len(torque)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for c in range(torque.shape[1]):
+            np.add(torque[:, c], disturbance[:, c], out=net[c])
+            np.abs(net[c], out=net[c])
+    if not np.isfinite(net).all():
+        net = net[:, np.isfinite(net).all(axis=0)]
+    if not net.size:
+        return None, None
+    return float(np.percentile(net, 99)), float(net.max())
+
+
 def compute_metrics(ts: dict[str, np.ndarray], dt: float, collisions: int = 0,
                     clearance: Callable[[np.ndarray], np.ndarray] | None = None,
                     footprint: tuple[float, float, float] | None = None,
                     has_afc: bool = False) -> dict[str, Any]:
-    ok = np.isfinite(ts["p"]).all(axis=1) & np.isfinite(ts["ref"][:, :2]).all(axis=1)
+    ok = _finite_rows(ts["p"], ts["ref"][:, :2])
     err = ts["ref"][ok, :2] - ts["p"][ok]
     e_pos = np.hypot(err[:, 0], err[:, 1])
     dphi = ts["ref"][ok, 6] - ts["pose"][ok, 2]
@@ -54,7 +90,7 @@ def compute_metrics(ts: dict[str, np.ndarray], dt: float, collisions: int = 0,
         "max_pos": float(e_pos.max()) if e_pos.size else math.nan,
         "rms_heading": _rms(dphi),
         "iae_pos": float(e_pos.sum() * dt),
-        "effort_rms": _rms(tau[np.isfinite(tau).all(axis=1)]),
+        "effort_rms": _rms(tau[_finite_rows(tau)]),
         "collisions": int(collisions),
         "min_clearance": None,
         "disturbance_estimate_rms": None,
@@ -63,8 +99,10 @@ def compute_metrics(ts: dict[str, np.ndarray], dt: float, collisions: int = 0,
         pose = ts["pose"][ok][:: max(1, int(round(0.01 / dt)))]  # every 10 ms is plenty
         pts = footprint_points(pose, *footprint)
         m["min_clearance"] = float(clearance(pts.reshape(-1, 2)).min()) if pts.size else None
+    m["net_torque_p99"], m["net_torque_max"] = net_torque_stats(ts["torque"],
+                                                                ts["disturbance"])
     if has_afc:
         e = ts["estimate"] - ts["disturbance"]
-        e = e[np.isfinite(e).all(axis=1)]
+        e = e[_finite_rows(e)]
         m["disturbance_estimate_rms"] = _rms(e)
     return m

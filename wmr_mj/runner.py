@@ -16,6 +16,7 @@ from wmr_mj.build import build
 from wmr_mj.loop import LoopResult, run_loop
 from wmr_mj.metrics import compute_metrics
 from wmr_mj.outputs.files import atomic_savez, atomic_write_json, atomic_write_text
+from wmr_mj.outputs.recording import RECORDING_HZ, stride_for
 from wmr_mj.scenario import to_toml
 
 
@@ -27,6 +28,22 @@ def timeseries(res: LoopResult, ref: np.ndarray) -> dict[str, np.ndarray]:
         "wheel_speed": L[:, 6:8], "torque": L[:, 8:10], "disturbance": L[:, 10:12],
         "estimate": res.estimate, "inertia": L[:, 12:14],
     }
+
+
+def written_timeseries(ts: dict[str, np.ndarray], dt: float, hz: float
+                       ) -> tuple[dict[str, np.ndarray], int]:
+    """What timeseries.npz holds: rows 0, s, 2s, ... of the full-rate log `ts` (s the stride that
+    brings control steps `dt` apart to about `hz`; 0 keeps every step), plus `dt` (s between the
+    written rows) and `stride` (control steps between them). Returns (arrays, stride).
+
+    The rows run to the end of the log, past a divergence too (NaN there, as in the log), so that
+    every file covers its scenario's duration the same way."""
+    s = stride_for(dt, hz)
+    # Strided views: np.savez writes them without a gathered copy of the 360k-row log.
+    out = {k: v[::s] for k, v in ts.items()}
+    out["dt"] = np.float64(s * dt)
+    out["stride"] = np.int64(s)
+    return out, s
 
 
 def provenance(seed: int) -> dict[str, Any]:
@@ -122,7 +139,13 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
             # Stop within a second: only the report that says the run did not finish.
             atomic_write_json(out / "metrics.json", result)
             return result
-        atomic_savez(out / "timeseries.npz", **ts)
+        # Decimated for the file only: the metrics above, run.rrd and the video use the full
+        # rate (a 360 s run at 1 kHz is 69 MB of npz, and writing it cost more than the rrd).
+        written, stride = written_timeseries(ts, parts.plant.dt,
+                                             float(sc["output"]["timeseries_hz"]))
+        result["timeseries"] = {"hz": 1.0 / float(written["dt"]), "dt": float(written["dt"]),
+                                "stride": stride, "rows": len(written["t"])}
+        atomic_savez(out / "timeseries.npz", **written)
         if rerun:
             from wmr_mj.outputs.recording import record_runs
 
@@ -130,7 +153,12 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
                     "controller": sc["controller"]["name"],
                     "disturbance": sc["disturbance"]["name"], "plant": sc["plant"],
                     "status": res.status, "diverged_at": res.diverged_at}
-            record_runs(out / "run.rrd", [(meta, ts)],
+            # From the written rows when the recording's are among them (50 Hz of a 100 Hz
+            # file: every other row): the same rows, without record_runs' scans of the full
+            # log for its valid end (~25 ms for 360k rows: the log's columns are interleaved, so
+            # each scan reads the whole buffer).
+            rec_log = ts if stride_for(parts.plant.dt, RECORDING_HZ) % stride else written
+            record_runs(out / "run.rrd", [(meta, rec_log)],
                         obstacles=env.obstacle_dicts() if env is not None else None)
         if video and frames:
             from wmr_mj.outputs.video import render_video

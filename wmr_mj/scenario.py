@@ -65,6 +65,9 @@ def defaults() -> dict[str, Any]:
         "divergence": {"max_error": 1e9},
         # auto: the roundabout's roads for the roundabout trajectory, nothing otherwise
         "environment": {"name": "auto"},
+        # Rate of the rows written to timeseries.npz, Hz (0: every control step). Metrics, the
+        # video and run.rrd are made from the full-rate log whatever this is.
+        "output": {"timeseries_hz": 100.0},
     }
 
 
@@ -136,7 +139,7 @@ def resolve(config: str | Path | None = None, overrides: dict[str, Any] | None =
 
 
 def _number(sc: dict[str, Any], key: str, lo: float | None = None, lo_open: bool = True,
-            integer: bool = False) -> None:
+            integer: bool = False, note: str = "") -> None:
     node: Any = sc
     for part in key.split("."):
         node = node[part]
@@ -149,7 +152,7 @@ def _number(sc: dict[str, Any], key: str, lo: float | None = None, lo_open: bool
     if not ok:
         kind = "an integer" if integer else "a finite number"
         bound = "" if lo is None else f" {'>' if lo_open else '>='} {lo:g}"
-        raise InputError(key, node, f"{kind}{bound}")
+        raise InputError(key, node, f"{kind}{bound}{note}")
 
 
 def _choice(value: Any, key: str, allowed: tuple[str, ...]) -> None:
@@ -197,6 +200,8 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
             _number(sc, f"sensors.{k}")
     _number(sc, "divergence.max_error", 0.0)
     _choice(sc["environment"]["name"], "environment.name", ("auto", "none", "roundabout"))
+    _number(sc, "output.timeseries_hz", 0.0, lo_open=False,
+            note=" (Hz of the rows written to timeseries.npz; 0 = every control step)")
     robot_params(sc["robot"])
     traj = sc["trajectory"]
     if not isinstance(traj.get("name"), str):

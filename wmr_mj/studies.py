@@ -212,17 +212,33 @@ SPLIT_FACTOR = 1.5
 def _net_torque_stats(run_dir: Path) -> tuple[float, float] | None:
     """(99th percentile, max) over the run of |tau + tau_d| per wheel, N m: what the wheel hinge
     passes on to the floor (motor torque plus disturbance), up to a divergence."""
+    import json
+
     import numpy as np
 
+    from wmr_mj.metrics import net_torque_stats
+
+    # From metrics.json, where the run computed them at the full control rate: timeseries.npz is
+    # decimated (output.timeseries_hz), and a maximum over every 10th step misses peaks a step or
+    # two long. Writing the study's runs at full rate instead would cost 126 × 6.2 MB of npz for
+    # two numbers a run.
     try:
-        with np.load(run_dir / "timeseries.npz") as z:
-            net = np.abs(z["torque"] + z["disturbance"])
-    except (OSError, KeyError, ValueError):
+        m = json.loads((run_dir / "metrics.json").read_text())["metrics"]
+        p99, peak = m["net_torque_p99"], m["net_torque_max"]
+    except (OSError, ValueError, KeyError, TypeError):
+        p99 = peak = None
+    if p99 is None or peak is None:
+        # A folder written before these metrics existed holds a full-rate npz: compute them so.
+        try:
+            with np.load(run_dir / "timeseries.npz") as z:
+                if "stride" in z.files and int(z["stride"]) != 1:
+                    return None  # decimated: its maximum would be an under-estimate
+                p99, peak = net_torque_stats(z["torque"], z["disturbance"])
+        except (OSError, KeyError, ValueError):
+            return None
+    if p99 is None or peak is None:
         return None
-    net = net[np.isfinite(net).all(axis=1)]
-    if not net.size:
-        return None
-    return float(np.percentile(net, 99)), float(net.max())
+    return float(p99), float(peak)
 
 
 def _net_torque(groups: Sequence[_Group], shown: set[str], out: Path) -> list[str]:
@@ -283,7 +299,7 @@ def friction_limit_report(study: Study, axes: Sequence[Axis], tasks: Sequence[Ta
     """study.md: thresholds per combination vs the friction bound, the plant split, the table.
 
     With `out` (the sweep folder), also the net wheel torque of the MuJoCo runs, read from their
-    timeseries.npz."""
+    metrics.json."""
     from wmr_mj.params import robot_params
 
     if len(rows) != len(tasks):

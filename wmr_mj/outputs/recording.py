@@ -25,15 +25,21 @@ Entity layout (all time-varying data on the duration timeline `sim_time`, simula
         inertia/{right,left}                           kg·m²
         wheel_speed/{right,left}                       rad/s
 
-Decimation is a strided slice of the control-rate log: rows 0, s, 2s, ... below the end of the
-valid data, with s = max(1, round(1 / (decimate_to_hz · dt))). A run of N valid samples therefore
-gives ceil(N / s) rows on every temporal entity (360,001 samples at 1 ms and 50 Hz: s = 20,
-18,001 rows). The valid data end at the first non-finite t, p or pose row, at `diverged_at`, or at
-the shortest array, whichever comes first. Metrics are computed elsewhere at the full rate.
+Decimation is a strided slice of the log passed in: rows 0, s, 2s, ... below the end of the
+valid data, with s = max(1, round(1 / (decimate_to_hz · dt))), dt the spacing of the log's rows
+(its 0-d `dt` entry if it has one, as timeseries.npz does, else that of its times). A run of N
+valid samples therefore gives ceil(N / s) rows on every temporal entity (360,001 samples at 1 ms
+and 50 Hz: s = 20, 18,001 rows). The valid data end at the first non-finite t, p or pose row, at
+`diverged_at`, or at the shortest array, whichever comes first. The log may be the control-rate
+one or already decimated (`wmr-mj run` passes the rows of its 100 Hz timeseries.npz, of which the
+50 Hz ones are every other: the same rows). Metrics are computed elsewhere at the full rate.
 
-Cost, measured on a synthetic 360 s run: about 0.1-0.15 s and 7 MB at 50 Hz (each of the 17
-temporal entities carries its own row ids and time column); all 36 runs of `paper` make 240 MB at
-50 Hz and 50 MB at 10 Hz.
+Cost of a 360 s run at 50 Hz: 7 MB, about 50 ms once warm and 55-110 ms as the first call of a
+run's process on the project's shared 2-core machine (measured with bench/run.py's wrapper). Most
+of it is rerun encoding the 13 scalar series (each temporal entity carries its own row ids and
+time column); the component columns are built straight from Arrow, as rerun's archetype column
+builders cost as much again in conversions. All 36 runs of `paper` make 240 MB at 50 Hz and
+50 MB at 10 Hz.
 """
 
 from __future__ import annotations
@@ -50,6 +56,7 @@ import numpy as np
 from wmr_mj.outputs.files import atomic_path
 
 TIMELINE = "sim_time"
+RECORDING_HZ = 50.0  # the default rate of a recording's temporal entities
 APPLICATION_ID = "wmr-mj"
 
 # Colours per controller (matplotlib's tab10, so that the figures and the replay agree).
@@ -110,38 +117,96 @@ def valid_length(meta: Mapping[str, Any], log: Mapping[str, np.ndarray]) -> int:
     return end
 
 
-def decimation_stride(t: np.ndarray, decimate_to_hz: float | None) -> int:
-    """Stride of the slice that brings a log sampled at times t down to about decimate_to_hz."""
-    t = np.asarray(t, dtype=float)
-    if decimate_to_hz is None or decimate_to_hz <= 0 or len(t) < 2:
-        return 1
-    dt = (t[-1] - t[0]) / (len(t) - 1)
-    if not (math.isfinite(dt) and dt > 0):
+def stride_for(dt: float, decimate_to_hz: float | None) -> int:
+    """Stride of the slice that brings samples `dt` apart down to about decimate_to_hz (None, 0
+    or a rate above 1/dt: 1, every sample)."""
+    if decimate_to_hz is None or decimate_to_hz <= 0 or not (math.isfinite(dt) and dt > 0):
         return 1
     return max(1, int(round(1.0 / (decimate_to_hz * dt))))
 
 
+def decimation_stride(t: np.ndarray, decimate_to_hz: float | None) -> int:
+    """Stride of the slice that brings a log sampled at times t down to about decimate_to_hz."""
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return 1
+    return stride_for(float((t[-1] - t[0]) / (len(t) - 1)), decimate_to_hz)
+
+
+def _log_stride(log: Mapping[str, np.ndarray], end: int, decimate_to_hz: float | None) -> int:
+    """The stride for this log: from its 0-d `dt` (the spacing of its rows, which
+    timeseries.npz carries) if it has one, else from the spacing of its first `end` times."""
+    dt = log.get("dt")
+    if dt is not None and np.ndim(dt) == 0:
+        return stride_for(float(dt), decimate_to_hz)
+    return decimation_stride(np.asarray(log["t"][:end], dtype=float), decimate_to_hz)
+
+
 def recorded_slice(meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
-                   decimate_to_hz: float | None = 50.0) -> slice:
-    """The slice of the full-rate log that `record_runs` writes for this run: 0:end:stride."""
+                   decimate_to_hz: float | None = RECORDING_HZ) -> slice:
+    """The slice of the log that `record_runs` writes for this run: 0:end:stride."""
     end = valid_length(meta, log)
-    stride = decimation_stride(np.asarray(log["t"][:end], dtype=float), decimate_to_hz)
-    return slice(0, end, stride)
+    return slice(0, end, _log_stride(log, end, decimate_to_hz))
 
 
 def recorded_indices(meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
-                     decimate_to_hz: float | None = 50.0) -> np.ndarray:
+                     decimate_to_hz: float | None = RECORDING_HZ) -> np.ndarray:
     """Indices into the full-rate log of the rows that `record_runs` writes for this run."""
     return np.arange(len(log["t"]))[recorded_slice(meta, log, decimate_to_hz)]
 
 
-def _time_column(t: np.ndarray) -> Any:
+def _finite_prefix(a: np.ndarray) -> int:
+    """Number of leading rows of `a` without a NaN or infinity."""
+    if np.isfinite(a).all():  # one whole-array reduction: the common case, finite throughout
+        return len(a)
+    ok = np.isfinite(a) if a.ndim == 1 else np.isfinite(a).all(axis=1)
+    return int(np.argmin(ok))
+
+
+class _Times:
+    """A time column on `sim_time` (rerun's TimeColumnLike) that slices without re-encoding."""
+
+    def __init__(self, t: np.ndarray | None = None, *, arrow: Any = None) -> None:
+        import pyarrow as pa
+
+        if arrow is None:
+            # Whole nanoseconds by rounding: rerun's own float path truncates, which turns 0.3 s
+            # into 299,999,999 ns and breaks exact look-ups by time.
+            ns = np.rint(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+            arrow = pa.array(ns.view("timedelta64[ns]"), pa.duration("ns"))
+        self._arrow = arrow
+
+    def __len__(self) -> int:
+        return len(self._arrow)
+
+    def slice(self, start: int, length: int) -> _Times:
+        return _Times(arrow=self._arrow.slice(start, length))
+
+    def timeline_name(self) -> str:
+        return TIMELINE
+
+    def as_arrow_array(self) -> Any:
+        return self._arrow
+
+
+class _Arrow:
+    """An Arrow array as a rerun component batch (what ComponentColumn wraps)."""
+
+    def __init__(self, array: Any) -> None:
+        self._array = array
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+
+def _column(descriptor: Any, array: Any, offsets: np.ndarray) -> Any:
+    """One component column, one `array` element per row, built straight from Arrow.
+
+    What `Archetype.columns` makes too, without its per-call conversions and validation (a few
+    ms for each of a run's 17 temporal entities): the data are ours and already typed."""
     import rerun as rr
 
-    # Whole nanoseconds by rounding: rerun's own float path truncates, which turns 0.3 s into
-    # 299,999,999 ns and breaks exact look-ups by time.
-    ns = np.rint(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
-    return rr.TimeColumn(TIMELINE, duration=ns.view("timedelta64[ns]"))
+    return rr.ComponentColumn(descriptor, _Arrow(array), offsets=offsets[:len(array) + 1])
 
 
 def _run_key(meta: Mapping[str, Any]) -> tuple[str, str, str, str]:
@@ -216,9 +281,10 @@ def _log_reference(rec: Any, trajectory: str, log: Mapping[str, np.ndarray],
     ref = np.asarray(log["ref"], dtype=float)
     t = np.asarray(log["t"], dtype=float)
     n = min(len(ref), len(t))
-    ok = np.isfinite(ref[:n, :2]).all(axis=1)
-    end = n if ok.all() else int(np.argmin(ok))
-    stride = decimation_stride(t[:end], decimate_to_hz)
+    end = _finite_prefix(ref[:n, :2])
+    # The spacing from the times that hold data: past a divergence t is NaN while the reference
+    # goes on, and a NaN spacing would draw the whole reference at the full rate.
+    stride = _log_stride(log, _finite_prefix(t[:end]), decimate_to_hz)
     xy = ref[:end:stride, :2]
     if end > 0 and (end - 1) % stride:
         xy = np.vstack([xy, ref[end - 1, :2]])  # close the drawn curve exactly at its last point
@@ -251,13 +317,15 @@ def _segments(xy: np.ndarray, z: float) -> Any:
     return pa.ListArray.from_arrays(offsets, points, type=strip_type)
 
 
-def _log_scalars(rec: Any, entity: str, times: Any, values: np.ndarray, name: str,
-                 color: tuple[int, int, int]) -> None:
+def _log_scalars(rec: Any, entity: str, times: _Times, values: np.ndarray, name: str,
+                 color: tuple[int, int, int], offsets: np.ndarray) -> None:
+    import pyarrow as pa
     import rerun as rr
 
     rec.log(entity, rr.SeriesLines(names=name, colors=color, widths=1.5), static=True, strict=True)
+    values = pa.array(np.ascontiguousarray(values, dtype=np.float64))
     rec.send_columns(entity, indexes=[times],
-                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+                     columns=[_column(rr.Scalars.descriptor_scalars(), values, offsets)],
                      strict=True)
 
 
@@ -274,7 +342,9 @@ def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
     color = _shade(controller_color(ctrl), plant)
     label = f"{plant} {ctrl}"
     t_rec = np.asarray(log["t"], dtype=float)[sl]
-    times = _time_column(t_rec)
+    times = _Times(t_rec)
+    # One element per row in every column: one offsets array serves them all.
+    offsets = np.arange(rows + 1, dtype=np.int32)
     w = world_path(meta)
 
     p = np.asarray(log["p"], dtype=float)[sl]
@@ -287,9 +357,9 @@ def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
         # In chunks: `rerun rrd verify` (0.41) takes time quadratic in the rows of a LineStrips3D
         # chunk (25 s for one 18k-row chunk, 0.4 s in 512-row chunks). Scalars are not affected.
         for a in range(0, rows, _STRIP_CHUNK_ROWS):
-            rec.send_columns(f"{w}/{name}", indexes=[_time_column(t_rec[a:a + _STRIP_CHUNK_ROWS])],
-                             columns=rr.LineStrips3D.columns(
-                                 strips=strips.slice(a, _STRIP_CHUNK_ROWS)),
+            rec.send_columns(f"{w}/{name}", indexes=[times.slice(a, _STRIP_CHUNK_ROWS)],
+                             columns=[_column(rr.LineStrips3D.descriptor_strips(),
+                                              strips.slice(a, _STRIP_CHUNK_ROWS), offsets)],
                              strict=True)
 
     # Footprint from just behind A to just past P: the robot's real outline is not part of the
@@ -311,7 +381,7 @@ def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
 
     diverged_at = meta.get("diverged_at")
     if meta.get("status") == "diverged" and diverged_at is not None:
-        rec.send_columns(f"{w}/events", indexes=[_time_column(np.array([float(diverged_at)]))],
+        rec.send_columns(f"{w}/events", indexes=[_Times(np.array([float(diverged_at)]))],
                          columns=rr.TextLog.columns(text=[f"{label}: diverged at {diverged_at} s"],
                                                     level=["WARN"]),
                          strict=True)
@@ -319,10 +389,10 @@ def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
     s = plots_path(meta)
     ref = np.asarray(log["ref"], dtype=float)[sl]
     err = ref[:, :2] - p
-    _log_scalars(rec, f"{s}/err_x", times, err[:, 0], f"{label} x", color)
-    _log_scalars(rec, f"{s}/err_y", times, err[:, 1], f"{label} y", color)
+    _log_scalars(rec, f"{s}/err_x", times, err[:, 0], f"{label} x", color, offsets)
+    _log_scalars(rec, f"{s}/err_y", times, err[:, 1], f"{label} y", color, offsets)
     _log_scalars(rec, f"{s}/err_pos", times, np.hypot(err[:, 0], err[:, 1]), f"{label} |e|",
-                 color)
+                 color, offsets)
     for key in ("torque", "disturbance", "estimate", "inertia", "wheel_speed"):
         if key not in log:
             continue
@@ -334,7 +404,7 @@ def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
             continue  # no AFC in this controller
         for col, side, shade in ((0, "right", color), (1, "left", _darker(color))):
             _log_scalars(rec, f"{s}/{key}/{side}", times, vals[:, col],
-                         f"{label} {key} {side}", shade)
+                         f"{label} {key} {side}", shade, offsets)
 
 
 def extent(logs: Sequence[Mapping[str, np.ndarray]], obstacles: Sequence[Mapping[str, Any]]
@@ -417,7 +487,7 @@ def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[s
 
 def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
                 obstacles: Obstacles | Mapping[str, Obstacles] | None = None,
-                decimate_to_hz: float | None = 50.0, *, robot_width: float = 0.3,
+                decimate_to_hz: float | None = RECORDING_HZ, *, robot_width: float = 0.3,
                 recording_name: str | None = None) -> None:
     """Write one .rrd holding every run in `runs` ((meta, log) pairs), with a default blueprint.
 

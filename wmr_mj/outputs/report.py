@@ -36,13 +36,31 @@ def write_summary_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Seque
 
 
 def load_decimated(run_dir: Path, hz: float = FIGURE_HZ) -> dict[str, np.ndarray]:
-    """A run's timeseries.npz, every n-th row (figures and the combined recording need no more)."""
+    """A run's timeseries.npz, every n-th row of the file down to about `hz` (figures and the
+    combined recording need no more; a file already at or below `hz` is read whole).
+
+    The file's own row spacing is its `dt` key (written since the npz is decimated, see
+    `output.timeseries_hz`), else that of its first two times (older, full-rate files)."""
+    from wmr_mj.outputs.recording import stride_for
+
     with np.load(run_dir / "timeseries.npz") as z:
-        t = z["t"]
-        dt = float(t[1] - t[0]) if len(t) > 1 and np.isfinite(t[:2]).all() else 1e-3
-        stride = max(1, int(round(1.0 / (hz * dt))))
-        # copy: a strided view would keep the whole full-rate array alive (36 runs: gigabytes)
-        return {k: z[k][::stride].copy() for k in z.files}
+        if "dt" in z.files:
+            dt = float(z["dt"])
+        else:
+            t = z["t"]
+            dt = float(t[1] - t[0]) if len(t) > 1 and np.isfinite(t[:2]).all() else 1e-3
+        stride = stride_for(dt, hz)
+        out = {}
+        for k in z.files:
+            a = z[k]  # each z[k] reads the file anew: once per key
+            # copy: a strided view would keep the whole array alive (36 full-rate runs:
+            # gigabytes). 0-d entries (dt, stride) are not series.
+            out[k] = a[::stride].copy() if a.ndim else a
+        if "dt" in out:
+            # Say the spacing of what is returned, not of the file.
+            out["dt"] = np.float64(stride * dt)
+            out["stride"] = np.int64(stride * int(out.get("stride", 1)))
+        return out
 
 
 def _err(log: dict[str, np.ndarray]) -> np.ndarray:

@@ -1,0 +1,27 @@
+"""The batch's resume check: a folder counts only for exactly the same resolved scenario."""
+
+import json
+
+import numpy as np
+
+from wmr_mj.batch import completed
+from wmr_mj.scenario import resolve
+
+
+def _finished(run_dir, sc) -> None:
+    run_dir.mkdir()
+    np.savez(run_dir / "timeseries.npz", t=np.zeros(3))
+    (run_dir / "metrics.json").write_text(json.dumps({"status": "ok", "scenario": sc}))
+
+
+def test_a_folder_written_at_another_timeseries_rate_is_run_again(tmp_path):
+    sc = resolve(overrides={"plant": "analytic", "duration": 1.0})
+    _finished(tmp_path / "same", sc)
+    assert completed(tmp_path / "same", sc) is not None
+    full = resolve(overrides={"plant": "analytic", "duration": 1.0, "output.timeseries_hz": 0})
+    assert completed(tmp_path / "same", full) is None
+    # Written before output.timeseries_hz existed: a full-rate file, not what is asked for now.
+    old = json.loads(json.dumps(sc))
+    del old["output"]
+    _finished(tmp_path / "old", old)
+    assert completed(tmp_path / "old", sc) is None
