@@ -76,7 +76,7 @@ FRICTION_LIMIT = Study(
     # periods of the 1 rad/s disturbance, long enough for the late slips (measured: PD on MuJoCo
     # at 10 N m diverges after 4.6 s, PD-AFC at 20 N m after 6.3 s). Four amplitudes a decade
     # (a factor 1.78), so the limit is located to better than the friction bound's own size.
-    # 126 runs, about a minute on 2 cores, ~300 MB (the timeseries.npz of each run).
+    # 126 runs, about 11 s on 2 cores, 72 MB (the timeseries.npz of each run, at 100 Hz).
     base={"trajectory.name": "circle", "trajectory.period": 360.0, "duration": 30.0,
           "disturbance.name": "paper"},
     axes=("disturbance.amplitude=1e-1:1e4:log:21", "controller.name=pd,afc,pd-afc",

@@ -34,12 +34,12 @@ and 50 Hz: s = 20, 18,001 rows). The valid data end at the first non-finite t, p
 one or already decimated (`wmr-mj run` passes the rows of its 100 Hz timeseries.npz, of which the
 50 Hz ones are every other: the same rows). Metrics are computed elsewhere at the full rate.
 
-Cost of a 360 s run at 50 Hz: 7 MB, about 50 ms once warm and 55-110 ms as the first call of a
-run's process on the project's shared 2-core machine (measured with bench/run.py's wrapper). Most
-of it is rerun encoding the 13 scalar series (each temporal entity carries its own row ids and
-time column); the component columns are built straight from Arrow, as rerun's archetype column
-builders cost as much again in conversions. All 36 runs of `paper` make 240 MB at 50 Hz and
-50 MB at 10 Hz.
+Cost of a 360 s run at 50 Hz: 7 MB, 45-60 ms in a run's process on the project's 2-core machine
+(bench/run.py's child run; up to 0.11 s under load; was 0.1 s). Most of it is rerun encoding the
+13 scalar series (each temporal entity carries its own row ids and time column); the component
+columns are built straight from Arrow, as rerun's archetype column builders cost as much again in
+conversions. `paper`'s 36 runs make 185 MB of run.rrd at 50 Hz (the 9 that diverge within 10 ms
+are small) and a 38 MB paper.rrd at 10 Hz.
 """
 
 from __future__ import annotations
