@@ -542,6 +542,19 @@ _KEYS: dict[str, frozenset[str]] = {
 }
 
 
+def switch_kind(table: Mapping[str, Any], kind: str) -> dict[str, Any]:
+    """The scenario's inertia table when its kind changes to `kind`: the keys the new kind
+    takes are kept, the others dropped, and the new kind's defaults fill in (the fuzzy
+    defaults would be refused by a constant estimator). An unknown kind is left to
+    make_inertia to refuse."""
+    if kind not in _KEYS:
+        return dict(table)
+    base = dict(INERTIA_DEFAULTS) if kind == "fuzzy" else {"scale": 1.0}
+    base.update({k: v for k, v in table.items() if k in _KEYS[kind]})
+    base["kind"] = kind
+    return base
+
+
 def make_inertia(spec: Mapping[str, Any], field: str = FIELD) -> FuzzyInertia | ConstantInertia:
     """An estimator from a scenario table (see the module docstring); keys left out take
     INERTIA_DEFAULTS. Bad input raises InputError named `field`.<key>."""

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from controllers.inertia import ConstantInertia
 from controllers.tracking import TrackingController
 from wmr_mj.build import build
 from wmr_mj.compiled_loop import OBS, compile_loop
@@ -24,7 +23,8 @@ CASES = {
     "mujoco-position-filter": {"plant": "mujoco", "disturbance.name": "none", "duration": 1.0,
                                "controller.form": "position",
                                "controller.accel_filter_hz": 20.0,
-                               "_constant_inertia": (0.2, 0.3),
+                               "controller.inertia.kind": "constant",
+                               "controller.inertia.value": [0.2, 0.3],
                                "trajectory.name": "leaf", **_SLOW_CIRCLE},
     "mujoco-paper-diverges": {"plant": "mujoco", "controller.name": "afc", "duration": 0.5},
     "mujoco-max-error": {"plant": "mujoco", "controller.name": "pd", "disturbance.name": "none",
@@ -36,11 +36,7 @@ CASES = {
 
 
 def _run(overrides: dict, compiled: bool, **kw):
-    overrides = dict(overrides)
-    constant = overrides.pop("_constant_inertia", None)
     parts = build(resolve(overrides=overrides))
-    if constant is not None:
-        parts.controller.inertia = ConstantInertia(*constant)
     res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors,
                    parts.n, max_error=float(parts.scenario["divergence"]["max_error"]),
                    compiled=compiled, **kw)
@@ -69,6 +65,8 @@ def test_compiled_and_python_loops_give_the_same_bits(name):
                         compiled[0].ref, compiled[0].dist, np.zeros((compiled[0].n, 16)),
                         math.inf) is not None
     _same(compiled, _run(over, False))
+    if over.get("controller.inertia.kind") == "constant":
+        assert type(compiled[0].controller.inertia).__name__ == "ConstantInertia"
     status = compiled[1].status
     if "diverges" in name or "max-error" in name:
         assert status == "diverged"

@@ -32,3 +32,27 @@ def test_bad_timeseries_rate_names_the_key_and_what_is_allowed(value):
 def test_unknown_output_key_is_refused():
     with pytest.raises(InputError, match="did you mean 'timeseries_hz'"):
         resolve(overrides={"output.timeseries_hs": 10})
+
+
+def test_a_constant_inertia_can_be_chosen_from_flags_and_from_toml(tmp_path):
+    # The fuzzy defaults (phi_range, mf, ...) must not follow into a constant table, in either
+    # order of the flags; scale carries over.
+    for over in ({"controller.inertia.kind": "constant", "controller.inertia.value": 0.2},
+                 {"controller.inertia.value": 0.2, "controller.inertia.kind": "constant",
+                  "controller.inertia.scale": 2.0}):
+        table = resolve(overrides=over)["controller"]["inertia"]
+        assert table["kind"] == "constant" and table["value"] == 0.2
+        assert set(table) == {"kind", "scale", "value"}
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[controller.inertia]\nkind = "constant"\nvalue = [0.2, 0.3]\n')
+    assert resolve(cfg)["controller"]["inertia"] == {"kind": "constant", "scale": 1.0,
+                                                     "value": [0.2, 0.3]}
+    # And back: the fuzzy kind gets its defaults again.
+    back = resolve(cfg, {"controller.inertia.kind": "fuzzy"})["controller"]["inertia"]
+    assert back == defaults()["controller"]["inertia"]
+
+
+def test_a_constant_inertia_without_its_value_is_refused_in_one_line():
+    with pytest.raises(InputError) as e:
+        resolve(overrides={"controller.inertia.kind": "constant"})
+    assert str(e.value).startswith("controller.inertia.value: ")

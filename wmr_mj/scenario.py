@@ -109,6 +109,11 @@ def merge(base: dict[str, Any], over: dict[str, Any], prefix: str = "") -> dict[
                 # A different trajectory starts from its own defaults, not the circle's.
                 out[key] = {"name": value["name"],
                             **copy.deepcopy(_trajectory_defaults().get(value["name"], {}))}
+            if (dotted == "controller.inertia" and isinstance(value.get("kind"), str)
+                    and value["kind"] != out[key].get("kind")):
+                from controllers.inertia import switch_kind
+
+                out[key] = switch_kind(out[key], value["kind"])
             out[key] = merge(out[key], value, f"{dotted}.")
         else:
             out[key] = copy.deepcopy(value)
