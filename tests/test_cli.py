@@ -24,7 +24,8 @@ def test_run_writes_the_contract_files(tmp_path):
                 "iae_pos", "effort_rms", "collisions", "min_clearance",
                 "disturbance_estimate_rms"):
         assert key in m["metrics"]
-    assert set(m["timing"]) == {"wall_s", "steps", "realtime_factor"}
+    assert {"wall_s", "steps", "realtime_factor"} <= set(m["timing"])
+    assert m["timing"]["compiled"] is True and 0 <= m["timing"]["compile_s"] < m["timing"]["wall_s"]
     assert m["timing"]["steps"] == 1000
     assert m["provenance"]["mujoco"]
     ts = np.load(out / "timeseries.npz")

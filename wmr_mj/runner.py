@@ -127,8 +127,11 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
         "reason": res.reason,
         "scenario": sc,
         "metrics": metrics,
+        # wall_s is the whole loop, the one-time load of its compiled kernels (compile_s)
+        # included: what a user waits for.
         "timing": {"wall_s": wall, "steps": res.steps,
-                   "realtime_factor": res.steps * parts.plant.dt / wall if wall > 0 else None},
+                   "realtime_factor": res.steps * parts.plant.dt / wall if wall > 0 else None,
+                   "compiled": res.compiled, "compile_s": res.compile_s},
         "provenance": provenance(sc["seed"]),
     }
     if out is not None:
