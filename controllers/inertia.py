@@ -4,10 +4,14 @@ This module holds:
 
 - `FuzzyInertiaConfig`: the data of the paper's fuzzy estimator (Sec. 2.3, Table 1): heading range,
   output range, membership-function shapes, universe and table resolutions.
-- `build_fuzzy_system`: that estimator as a real scikit-fuzzy Mamdani system (min implication,
-  max aggregation, centroid defuzzification) with the five rules of Table 1.
+- `controllers/fuzzy_system.py` (imported only where a table is computed, or by `reference`):
+  that estimator as a real scikit-fuzzy Mamdani system (min implication, max aggregation,
+  centroid defuzzification) with the five rules of Table 1. A table found in the disk cache
+  means a run never imports scikit-fuzzy (and the matplotlib, networkx and scipy it pulls in:
+  about 50 MB).
 - `FuzzyInertia`: the same system compiled once into a lookup table, answered by linear
-  interpolation in plain Python (it is asked once per control step, 360,000 times a run).
+  interpolation (`table_lookup`, plain scalar code that the compiled loop compiles as it is;
+  it is asked once per control step, 360,000 times a run).
 - `ConstantInertia`: a fixed IN with the same interface (the AFC scheme without fuzzy logic).
 - `make_inertia` / `INERTIA_DEFAULTS`: building an estimator from a scenario table, with every bad
   value reported as `InputError` under its dotted field name.
@@ -32,13 +36,11 @@ import os
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-import skfuzzy as fuzz
-from skfuzzy import control as ctrl
-from skfuzzy.control.controlsystem import RuleOrderGenerator
 
 from wmr_mj.errors import InputError
 
@@ -211,49 +213,6 @@ def check_config(cfg: FuzzyInertiaConfig, field: str = FIELD) -> None:
             raise InputError(f"{field}.{name}", value, f"an integer >= {low}")
 
 
-class _FixedRulesSystem(ctrl.ControlSystem):
-    """A ControlSystem that keeps its rule-order generator instead of building one per access.
-
-    scikit-fuzzy 0.5 makes a new RuleOrderGenerator on every `rules` access, and each one re-sorts
-    the rules by composing networkx graphs: about two thirds of compute()'s time. The generator
-    itself re-sorts whenever the system's graph object changes (addrule replaces it), so keeping
-    it changes no result, only the cost (about 4.3 ms -> 1.5 ms a compute).
-    """
-
-    @property
-    def rules(self) -> RuleOrderGenerator:
-        gen = self.__dict__.get("_rule_order")
-        if gen is None:
-            gen = self.__dict__["_rule_order"] = RuleOrderGenerator(self)
-        return gen
-
-
-def _mf_values(universe: np.ndarray, kind: str, params: tuple[float, ...]) -> np.ndarray:
-    if kind == "gaussmf":
-        return fuzz.gaussmf(universe, params[0], params[1])
-    return getattr(fuzz, kind)(universe, list(params))
-
-
-def build_fuzzy_system(cfg: FuzzyInertiaConfig) -> ctrl.ControlSystemSimulation:
-    """The paper's fuzzy estimator as a scikit-fuzzy Mamdani system (input "phi", outputs "INR",
-    "INL"; min implication, max aggregation, centroid defuzzification; rules of Table 1).
-
-    The input is not wrapped here: feed it a heading inside cfg.phi_range (scikit-fuzzy clips
-    inputs outside the universe to its ends).
-    """
-    mfs = resolved_mf(cfg)
-    n = cfg.universe_points
-    phi = ctrl.Antecedent(np.linspace(*cfg.phi_range, n), "phi")
-    inr = ctrl.Consequent(np.linspace(*cfg.out_range, n), "INR", defuzzify_method="centroid")
-    inl = ctrl.Consequent(np.linspace(*cfg.out_range, n), "INL", defuzzify_method="centroid")
-    for var in (phi, inr, inl):
-        for name, (kind, params) in mfs[var.label].items():
-            var[name] = _mf_values(var.universe, kind, params)
-    rules = [ctrl.Rule(phi[a], (inr[r], inl[lft]), label=f"phi {a} -> INR {r}, INL {lft}")
-             for a, r, lft in RULES]
-    return ctrl.ControlSystemSimulation(_FixedRulesSystem(rules))
-
-
 def wrap_heading(phi: float, lo: float, hi: float) -> float:
     """The heading phi as an angle in [lo, hi] (hi - lo <= 2*pi).
 
@@ -268,19 +227,6 @@ def wrap_heading(phi: float, lo: float, hi: float) -> float:
     if phi > hi:
         phi = lo if phi > 0.5 * (hi + lo + TWO_PI) else hi
     return phi
-
-
-def _compute(sim: ctrl.ControlSystemSimulation, phi: float, field: str) -> tuple[float, float]:
-    sim.input["phi"] = phi
-    try:
-        sim.compute()
-        return float(sim.output["INR"]), float(sim.output["INL"])
-    except (KeyError, ValueError, AssertionError) as exc:
-        # scikit-fuzzy (lenient) drops an output whose aggregate is empty: no rule fired, or
-        # the fired output sets have no area inside out_range.
-        raise InputError(f"{field}.mf", f"phi={phi:.6g}",
-                         "membership functions under which, at every heading in phi_range, "
-                         "some rule fires onto output sets with area inside out_range") from exc
 
 
 # Compiled tables per config: (phi, inr, inl, error estimate); building one takes ~1.5 s, so
@@ -298,7 +244,7 @@ def _disk_cache_path(cfg: FuzzyInertiaConfig) -> Path | None:
     if os.environ.get("WMR_MJ_NO_CACHE"):
         return None
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "wmr-mj"
-    key = hashlib.sha256(repr((cfg, fuzz.__version__, np.__version__)).encode()
+    key = hashlib.sha256(repr((cfg, metadata.version("scikit-fuzzy"), np.__version__)).encode()
                          + Path(__file__).read_bytes()).hexdigest()[:24]
     return base / f"inertia-table-{key}.npz"
 
@@ -355,6 +301,8 @@ def _compile(cfg: FuzzyInertiaConfig, field: str) -> tuple[np.ndarray, np.ndarra
 def _compute_table(cfg: FuzzyInertiaConfig, field: str
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """The table from scikit-fuzzy's compute() at every node, and its error estimate."""
+    from controllers.fuzzy_system import build_fuzzy_system, compute_in
+
     sim = build_fuzzy_system(cfg)
     nodes = np.linspace(*cfg.phi_range, cfg.table_points)
     out = np.empty((len(nodes), 2))
@@ -363,7 +311,7 @@ def _compute_table(cfg: FuzzyInertiaConfig, field: str
         warnings.simplefilter("ignore", DeprecationWarning)
         # Scalars one by one: array input fails when a consequent term is left unused.
         for k, x in enumerate(nodes.tolist()):
-            out[k] = _compute(sim, x, field)
+            out[k] = compute_in(sim, x, field)
     inr, inl = out[:, 0].copy(), out[:, 1].copy()
     # A posteriori error, free: the table at half resolution predicts the odd nodes, which are
     # exact. Linear interpolation error scales as step² on smooth pieces (1/4) and as step at a
@@ -428,7 +376,7 @@ class FuzzyInertia:
         self._scale = _check_scale(scale, field)
         self.config = cfg
         self._field = field
-        self._sim: ctrl.ControlSystemSimulation | None = None
+        self._sim: Any = None  # the scikit-fuzzy system, built by reference() on demand
         nodes, inr, inl, err = _compile(cfg, field)
         self.table_phi: np.ndarray = nodes
         self.table_inr: np.ndarray = inr  # unscaled: the fuzzy system's own outputs
@@ -471,12 +419,14 @@ class FuzzyInertia:
 
         Milliseconds a call: for tests and checks, not for the loop.
         """
+        from controllers.fuzzy_system import build_fuzzy_system, compute_in
+
         if self._sim is None:
             self._sim = build_fuzzy_system(self.config)
         x = wrap_heading(float(phi), *(float(v) for v in self.config.phi_range))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # see _compile
-            inr, inl = _compute(self._sim, x, self._field)
+            inr, inl = compute_in(self._sim, x, self._field)
         return inr * self._scale, inl * self._scale
 
     def spec(self) -> dict[str, Any]:

@@ -12,6 +12,7 @@ import pytest
 import skfuzzy as fuzz
 from skfuzzy import control as ctrl
 
+from controllers.fuzzy_system import build_fuzzy_system
 from controllers.inertia import (
     INERTIA_DEFAULTS,
     SET_NAMES,
@@ -20,7 +21,6 @@ from controllers.inertia import (
     FuzzyInertia,
     FuzzyInertiaConfig,
     InertiaEstimator,
-    build_fuzzy_system,
     make_inertia,
     wrap_heading,
 )

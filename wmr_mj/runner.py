@@ -161,6 +161,14 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
             # log for its valid end (~25 ms for 360k rows: the log's columns are interleaved, so
             # each scan reads the whole buffer).
             rec_log = ts if stride_for(parts.plant.dt, RECORDING_HZ) % stride else written
+            if rec_log is written and not video:
+                # Copies of the written rows (7 MB for 360 s) let the full-rate arrays go before
+                # rerun's import and the recording, together ~80 MB: a 360 s run's peak memory
+                # is one of issue 6's targets (bench/run.py).
+                rec_log = {k: np.array(v) for k, v in written.items()}
+                del ts, written
+                res.log = res.estimate = parts.ref = parts.dist = parts.t = None
+                parts.sensors.release()
             record_runs(out / "run.rrd", [(meta, rec_log)],
                         obstacles=env.obstacle_dicts() if env is not None else None)
         if video and frames:

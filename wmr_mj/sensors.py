@@ -39,6 +39,10 @@ class Sensors:
         """The noise of every step, (n, 4): accel r, l, torque r, l (None without noise)."""
         return self._noise
 
+    def release(self) -> None:
+        """Drop the noise table once the run is over (it is as long as the run)."""
+        self._noise = None
+
     def chunk(self, k0: int, k1: int) -> list[list[float]] | None:
         """Noise rows for steps k0..k1-1 as Python floats (None without noise)."""
         return None if self._noise is None else self._noise[k0:k1].tolist()
