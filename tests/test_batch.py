@@ -25,3 +25,15 @@ def test_a_folder_written_at_another_timeseries_rate_is_run_again(tmp_path):
     del old["output"]
     _finished(tmp_path / "old", old)
     assert completed(tmp_path / "old", sc) is None
+
+
+def test_longer_runs_are_scheduled_first():
+    from wmr_mj.batch import expected_cost, paper_matrix
+
+    runs = paper_matrix(10.0, trajectories=("circle",), controllers=("pd",),
+                        disturbances=("none",), plants=("mujoco", "analytic"))
+    by_plant = {sc["plant"]: expected_cost(sc) for sc in runs}
+    assert by_plant["mujoco"] > 10 * by_plant["analytic"] > 0
+    longer = paper_matrix(20.0, trajectories=("circle",), controllers=("pd",),
+                          disturbances=("none",), plants=("analytic",))[0]
+    assert expected_cost(longer) == 2 * by_plant["analytic"]

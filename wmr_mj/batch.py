@@ -75,6 +75,16 @@ def summary_row(sc: dict[str, Any], doc: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
+# CPU per simulated step of each plant, relative: bench/run.py measures MuJoCo at about 18 times
+# the analytic plant (the compiled loop). Only the order of the runs depends on it.
+_STEP_COST = {"mujoco": 18.0, "analytic": 1.0}
+
+
+def expected_cost(sc: dict[str, Any]) -> float:
+    """A scenario's expected CPU time, in units of an analytic step (for scheduling only)."""
+    return float(sc["duration"]) / float(sc["dt"]) * _STEP_COST.get(sc["plant"], 18.0)
+
+
 def run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int,
               report: Callable[[int, int, str, dict[str, Any] | None], None] | None = None
               ) -> list[dict[str, Any]]:
@@ -105,8 +115,10 @@ def run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int,
         ctx = mp.get_context("spawn")
         pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
         try:
+            # Longest first (LPT): a long run submitted last would leave the other workers idle
+            # at the end, which costs more with every core.
             futures = {pool.submit(_run_one, scenarios[i], str(out / label(scenarios[i]))): i
-                       for i in todo}
+                       for i in sorted(todo, key=lambda i: -expected_cost(scenarios[i]))}
             for fut in cf.as_completed(futures):
                 i = futures[fut]
                 rows[i] = summary_row(scenarios[i], fut.result())
