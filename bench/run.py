@@ -29,9 +29,10 @@ a neighbour's burst of load slows both sides of a ratio alike.
 4. output cost: in that same child, the time of `atomic_savez` (timeseries.npz) and
    `record_runs` (run.rrd, without the first import of rerun, timed apart) against the run's
    loop time.
-5. parallel efficiency: a reduced paper matrix through `wmr_mj.batch.run_batch`, first with
+5. parallel efficiency: the paper matrix (36 runs) through `wmr_mj.batch.run_batch`, first with
    jobs=1 in this process (the sum of the runs' single-core times, from the batch's progress
-   callback), then with jobs=2 (wall time, worker start-up included).
+   callback), then with jobs=2 (wall time, worker start-up included). The figures, report and
+   paper.rrd that `wmr-mj paper` writes after its runs (about 10 s, one core) are not in it.
 6. video: `render_video` (the whole call: scene lines, text, H.264 encoding) per frame against
    `mujoco.Renderer` alone (mj_forward, update_scene, render) on the same frames, size and options.
 """
@@ -258,13 +259,12 @@ def measure_run(duration: float) -> dict[str, Any]:
 # --- 5: parallel efficiency of the paper matrix -------------------------------------------------
 
 def bench_matrix(duration: float) -> list[dict[str, Any]]:
-    """A reduced paper matrix: 8 runs, both plants, two trajectories, PD and PD-AFC, no
-    disturbance (on MuJoCo the paper's disturbance ends a run within 10 ms, which would leave a
-    worker idle and measure the scheduling of near-empty runs)."""
+    """The paper matrix itself (36 runs): the target is `wmr-mj paper`'s efficiency. Its runs
+    are short now (0.2-7 s each at 360 s), so a smaller matrix would mostly measure the workers'
+    start-up (about 1.5 s each: imports, numba's cache, rerun), which a real matrix pays once."""
     from wmr_mj.batch import paper_matrix
 
-    return paper_matrix(duration, trajectories=("circle", "leaf"), controllers=("pd", "pd-afc"),
-                        disturbances=("none",), plants=("mujoco", "analytic"))
+    return paper_matrix(duration)
 
 
 def measure_parallel(duration: float, jobs: int = 2) -> dict[str, Any]:
@@ -290,9 +290,9 @@ def measure_parallel(duration: float, jobs: int = 2) -> dict[str, Any]:
         parallel_wall = time.perf_counter() - t0
     single = sum(times)
     return {
-        "what": f"{len(scenarios)} runs of {duration:g} s (circle, leaf x pd, pd-afc x none x "
-                f"mujoco, analytic) by run_batch: jobs=1 in this process (per-run times), then "
-                f"jobs={jobs} (wall, worker start-up included)",
+        "what": f"the paper matrix, {len(scenarios)} runs of {duration:g} s, by run_batch: "
+                f"jobs=1 in this process (per-run times), then jobs={jobs} (wall, worker "
+                "start-up included)",
         "runs": len(scenarios), "duration": duration, "jobs": jobs,
         "single_core_run_s": times, "sum_single_core_s": single, "serial_wall_s": serial_wall,
         "parallel_wall_s": parallel_wall,
