@@ -1,12 +1,12 @@
 """Issue 6's performance figures, measured on this machine in one run.
 
     .venv/bin/python bench/run.py            # about 2 minutes; writes bench/results.json
-    .venv/bin/python bench/run.py --quick    # about 40 s: a smoke run of the same figures
+    .venv/bin/python bench/run.py --quick    # about 30 s: a smoke run of the same figures
 
 --quick times 60 s runs for the parallel figure and a 6 s clip for the video: worker start-up
-(about 3 s: imports, the fuzzy table, numba) and the renderer's and ffmpeg's start weigh far more
-there than in `wmr-mj paper` or a real clip, so only the full run's figures 5 and 6 are the
-targets' measure.
+(about 1.5 s: imports, numba's cache, rerun, the fuzzy table) and the renderer's and ffmpeg's
+start weigh far more there than in `wmr-mj paper` or a real clip, so only the full run's figures
+5 and 6 are the targets' measure.
 
 Every figure is a ratio of two things measured here, in this process or its children, so that it
 means the same on a faster or slower machine. The machine is shared and noisy: the in-process
