@@ -127,3 +127,18 @@ def test_obs_layout_is_the_observation():
     from wmr_mj.plants.base import Observation
 
     assert OBS == Observation.__slots__
+
+
+def test_without_the_kernels_a_run_says_so_once_and_takes_the_python_loop(monkeypatch, capsys):
+    import sys
+
+    from wmr_mj import compiled_loop
+
+    monkeypatch.setattr(compiled_loop, "_AVAILABLE", [])
+    monkeypatch.setitem(sys.modules, "wmr_mj.kernels", None)  # import fails: ImportError
+    over = {"plant": "analytic", "duration": 0.2}
+    _, res = _run(over, True)
+    _run(over, True)
+    assert res.status == "ok" and not res.compiled
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "compiled loop is unavailable" in err[0]

@@ -144,4 +144,26 @@ def compile_loop(plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
             return None
     elif type(plant) is not MujocoPlant:
         return None
+    if not _kernels_available():
+        return None
     return CompiledSteps(plant, controller, sensors, ref, dist, buf, max_error)
+
+
+_AVAILABLE: list[bool] = []
+
+
+def _kernels_available() -> bool:
+    """Whether wmr_mj.kernels loads here; if not, say why once and run the Python loop (same
+    results, slower) rather than fail the run."""
+    if not _AVAILABLE:
+        try:
+            import wmr_mj.kernels  # noqa: F401
+        except (ImportError, OSError, RuntimeError) as e:
+            import sys
+
+            print(f"wmr-mj: the compiled loop is unavailable ({e}); running the Python loop",
+                  file=sys.stderr)
+            _AVAILABLE.append(False)
+        else:
+            _AVAILABLE.append(True)
+    return _AVAILABLE[0]

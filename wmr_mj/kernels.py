@@ -38,10 +38,21 @@ from wmr_mj.loop import CHECK_EVERY
 from wmr_mj.plants.analytic import compiled_ode3_step
 from wmr_mj.plants.mujoco_plant import observe
 
-# The JIT resolves mj_step by name in the libmujoco the mujoco package loaded: the compiled call
-# is the one the bindings make, with the same process-wide state (warning handler, plugins).
-llvm.load_library_permanently(
-    str(Path(mujoco.__file__).parent / f"libmujoco.so.{mujoco.__version__}"))
+
+def _mujoco_library() -> Path:
+    """The libmujoco the mujoco package loaded (libmujoco.so.X.Y.Z on Linux, .dylib on macOS,
+    mujoco.dll on Windows)."""
+    here = Path(mujoco.__file__).parent
+    found = sorted(p for pat in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
+                   for p in here.glob(pat))
+    if not found:
+        raise ImportError(f"no MuJoCo shared library beside {here}")
+    return found[0]
+
+
+# The JIT resolves mj_step by name in that library: the compiled call is the one the bindings
+# make, with the same process-wide state (warning handler, plugins).
+llvm.load_library_permanently(str(_mujoco_library()))
 # mj_step(const mjModel* m, mjData* d), the pointers passed as integers (MjModel._address).
 _mj_step = numba.types.ExternalFunction(
     "mj_step", numba.types.void(numba.types.intp, numba.types.intp))
