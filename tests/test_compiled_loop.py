@@ -30,6 +30,11 @@ CASES = {
     "mujoco-max-error": {"plant": "mujoco", "controller.name": "pd", "disturbance.name": "none",
                          "duration": 1.0, "divergence.max_error": 1e-4},
     "analytic-pd-paper": {"plant": "analytic", "controller.name": "pd", "duration": 2.0},
+    # Non-finite at once, then finite but beyond the analytic plant's 1e150 bound.
+    "analytic-nonfinite-diverges": {"plant": "analytic", "disturbance.amplitude": 1e300,
+                                    "duration": 0.2},
+    "analytic-beyond-diverges": {"plant": "analytic", "disturbance.amplitude": 1e120,
+                                 "duration": 0.2},
     "analytic-afc-noise": {"plant": "analytic", "controller.name": "afc", "duration": 2.0,
                            "sensors.accel_noise_std": 0.01, "sensors.torque_noise_std": 0.1},
 }
@@ -54,6 +59,10 @@ def _same(a, b) -> None:
     assert oa.keys() == ob.keys() and all(
         oa[k] == ob[k] or (math.isnan(oa[k]) and math.isnan(ob[k])) for k in oa)
     assert np.array_equal(pa.controller.state, pb.controller.state, equal_nan=True)
+    ca, cb = pa.controller, pb.controller
+    assert np.array_equal([ca.inertia_r, ca.inertia_l, ca.estimate_r, ca.estimate_l],
+                          [cb.inertia_r, cb.inertia_l, cb.estimate_r, cb.estimate_l],
+                          equal_nan=True)
     assert pa.plant.env_contacts == pb.plant.env_contacts
 
 

@@ -33,9 +33,31 @@ DONE, UNHEALTHY, TOO_FAR = 0, 1, 2
 K, LAST_GOOD, IN_CONTACT, EVENTS, CONTACT_STEPS = range(5)
 
 
+def _mujoco_args(plant) -> tuple:
+    """What kernels.mujoco_chunk reads and writes of a MujocoPlant, before the common part."""
+    from wmr_mj.plants.mujoco_plant import _BAD_WARNINGS
+
+    m, d = plant.model, plant.data
+    ix = np.array([plant._ar, plant._al, plant._vr, plant._vl, plant._svr, plant._svl,
+                   plant._str, plant._stl, plant._touch_all, plant._touch_floor,
+                   int(plant._has_env)], dtype=np.int64)
+    bad = np.array([int(w) for w in _BAD_WARNINGS], dtype=np.int64)
+    # d.warning.number is a live view of MuJoCo's warning counters (not a copy).
+    return (m._address, d._address, float(m.opt.timestep), plant._qpos, plant._qacc,
+            plant._sens, plant._ctrl, plant._qfrc, d.warning.number, bad, ix, float(plant._d))
+
+
+def _analytic_args(plant) -> tuple:
+    """What kernels.analytic_chunk reads and writes of an AnalyticPlant (its ode3 state, in
+    place), before the common part."""
+    from wmr_mj.plants.analytic import _LIMIT
+
+    return (plant._s, plant._k, float(plant.dt), _LIMIT)
+
+
 class CompiledSteps:
-    """Steps k0..k1-1 of one run through a compiled chunk; the state lives in arrays here while
-    it runs and goes back to the plant and controller objects by `sync`."""
+    """Steps k0..k1-1 of one run through a kernel; the state lives in arrays here while it
+    runs, and `sync` puts it back on the plant and controller objects."""
 
     def __init__(self, plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
                  buf: np.ndarray, max_error: float) -> None:
@@ -44,8 +66,8 @@ class CompiledSteps:
 
         self.plant, self.controller = plant, controller
         self._max_error = float(max_error)
-        o = plant.obs
-        self.ob = np.array([getattr(o, f) for f in OBS], dtype=float)
+        self._buf = buf
+        self.ob = np.array([getattr(plant.obs, f) for f in OBS], dtype=float)
         self.st = np.array(controller.state, dtype=float)
         self.pos = np.zeros(5, dtype=np.int64)
         self.pos[LAST_GOOD] = -1
@@ -55,30 +77,15 @@ class CompiledSteps:
                   np.zeros((0, 4)) if noise is None else noise, bool(sensors.active),
                   float(sensors.ba), float(sensors.bt), buf, float(max_error), self.pos)
         if isinstance(plant, MujocoPlant):
-            m, d = plant.model, plant.data
             self.pos[IN_CONTACT] = int(plant._in_contact)
             self.pos[EVENTS] = plant._contact_events
             self.pos[CONTACT_STEPS] = plant.contact_steps
-            ix = np.array([plant._ar, plant._al, plant._vr, plant._vl, plant._svr, plant._svl,
-                           plant._str, plant._stl, plant._touch_all, plant._touch_floor,
-                           int(plant._has_env)], dtype=np.int64)
-            from wmr_mj.plants.mujoco_plant import _BAD_WARNINGS
-
-            bad = np.array([int(w) for w in _BAD_WARNINGS], dtype=np.int64)
-            fn = kernels.mujoco_chunk
-            self._args = (m._address, d._address, float(m.opt.timestep), plant._qpos,
-                          plant._qacc, plant._sens, plant._ctrl, plant._qfrc,
-                          d.warning.number, bad, ix,
-                          float(plant._d)) + common
+            self._fn, self._args = kernels.mujoco_chunk, _mujoco_args(plant) + common
         else:
-            from wmr_mj.plants.analytic import _LIMIT
-
-            fn = kernels.analytic_chunk
-            self._args = (plant._s, plant._k, float(plant.dt), _LIMIT) + common
-        self._fn = fn
-        # Compile now (a zero-step chunk), not inside run_loop, whose handler would take a
-        # compile error for a diverged run.
-        fn(0, 0, *self._args)
+            self._fn, self._args = kernels.analytic_chunk, _analytic_args(plant) + common
+        # Compile (or load the cache) now with a zero-step chunk: inside run_loop, whose handler
+        # takes ValueError for a diverged run, a compile error would pass for one.
+        self._fn(0, 0, *self._args)
 
     def __call__(self, k0: int, k1: int) -> str | None:
         """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k
@@ -113,6 +120,12 @@ class CompiledSteps:
         c = self.controller
         c.state[:] = self.st.tolist()
         c.estimate_r, c.estimate_l = c.state[5], c.state[6]
+        # The IN of the last step whose controller ran: the row of step k, or of k - 1 where
+        # step k stopped in the IN table (a non-finite heading) before writing it.
+        k = int(self.pos[K])
+        row = self._buf[k] if k == 0 or not np.isnan(self._buf[k, 12]) else self._buf[k - 1]
+        if not np.isnan(row[12]):
+            c.inertia_r, c.inertia_l = float(row[12]), float(row[13])
         p = self.plant
         if isinstance(p, MujocoPlant):
             o.t = p.data.time
