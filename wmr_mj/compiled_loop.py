@@ -7,9 +7,9 @@ stepping in Python. While a run is in a kernel its state lives in arrays here (t
 as `OBS`, the controller's state, the contact counters); `sync` puts it back on the objects, so
 that after run_loop they read as the Python loop leaves them.
 
-Any other controller, plant, sensor model or IN estimator (a user's), numba missing, or
-WMR_MJ_NO_COMPILE=1: `compile_loop` gives None and the Python loop runs. Both paths give the
-same bits (tests/test_compiled_loop.py).
+Any other controller, plant, sensor model or IN estimator (a user's), kernels that cannot load
+(numba missing, say), or WMR_MJ_NO_COMPILE=1: `compile_loop` gives None and the Python loop
+runs. Both paths give the same bits (tests/test_compiled_loop.py).
 
 One difference in kind: a MuJoCo *fatal* error inside a kernel (mju_error, such as an arena
 overflow) ends the process with MuJoCo's own one-line message and exit status 1, where the
@@ -19,7 +19,6 @@ roundabout's island uses 20 kB of its 14 MB arena (10 contacts at most).
 
 from __future__ import annotations
 
-import importlib.util
 import os
 
 import numpy as np
@@ -144,8 +143,6 @@ def compile_loop(plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
     from wmr_mj.sensors import Sensors
 
     if os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0"):
-        return None
-    if importlib.util.find_spec("numba") is None:
         return None
     # Exact types: a subclass may override a step the compiled chunk would bypass.
     if type(controller) is not TrackingController or type(sensors) is not Sensors:

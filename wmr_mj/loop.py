@@ -65,33 +65,38 @@ class _PythonSteps:
         refs = self.ref[k0:k1].tolist()
         dists = self.dist[k0:k1].tolist()
         noise = (sensors.chunk(k0, k1) if noisy else None) or [None] * (k1 - k0)
-        for k, rk, (dr, dl), nz in zip(range(k0, k1), refs, dists, noise, strict=True):
+        # self.k is set once, on the way out (a return, the end, or an exception in a step):
+        # not an attribute store per step.
+        k = k0
+        try:
+            for k, rk, (dr, dl), nz in zip(range(k0, k1), refs, dists, noise, strict=True):
+                tr, tl = step_ctrl(o, rk)
+                pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
+                     tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
+                     controller.estimate_r, controller.estimate_l)
+                step_plant(tr, tl, dr, dl)
+                if noisy:
+                    # Sensors.apply, inlined (same operations in the same order).
+                    if nz is not None:
+                        o.ar += nz[0]
+                        o.al += nz[1]
+                        o.tr += nz[2]
+                        o.tl += nz[3]
+                    o.ar += ba
+                    o.al += ba
+                    o.tr += bt
+                    o.tl += bt
+                if k % CHECK_EVERY == 0:
+                    why = health()
+                    if why is None and not (abs(rk[0] - o.px) <= max_error
+                                            and abs(rk[1] - o.py) <= max_error):
+                        why = too_far(max_error)
+                    if why is not None:
+                        return why
+                    self.last_good = k
+            return None
+        finally:
             self.k = k
-            tr, tl = step_ctrl(o, rk)
-            pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
-                 tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
-                 controller.estimate_r, controller.estimate_l)
-            step_plant(tr, tl, dr, dl)
-            if noisy:
-                # Sensors.apply, inlined (same operations in the same order).
-                if nz is not None:
-                    o.ar += nz[0]
-                    o.al += nz[1]
-                    o.tr += nz[2]
-                    o.tl += nz[3]
-                o.ar += ba
-                o.al += ba
-                o.tr += bt
-                o.tl += bt
-            if k % CHECK_EVERY == 0:
-                why = health()
-                if why is None and not (abs(rk[0] - o.px) <= max_error
-                                        and abs(rk[1] - o.py) <= max_error):
-                    why = too_far(max_error)
-                if why is not None:
-                    return why
-                self.last_good = k
-        return None
 
 
 def too_far(max_error: float) -> str:
