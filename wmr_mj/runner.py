@@ -21,7 +21,7 @@ from wmr_mj.scenario import to_toml
 
 
 def timeseries(res: LoopResult, ref: np.ndarray) -> dict[str, np.ndarray]:
-    """The log in the shape of timeseries.npz (docs: notes/interface.md)."""
+    """The log in the shape of timeseries.npz (docs/interface.md)."""
     L = res.log
     return {
         "t": L[:, 0], "ref": ref, "p": L[:, 1:3], "pose": L[:, 3:6],
