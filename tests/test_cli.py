@@ -81,6 +81,10 @@ def test_scenario_toml_repeats_the_run_exactly(tmp_path):
     (["run", "--set", "output.timeseries_hz=-1"], "output.timeseries_hz"),
     (["run", "--set", "output.timeseries_hz=fast"], "output.timeseries_hz"),
     (["run", "--set", "output.timeseries_hz=inf"], "output.timeseries_hz"),
+    (["run", "--set", "trajectory.period=100", "--set", "trajectory.speed=0.2"],
+     "trajectory.speed"),
+    (["run", "--set", "trajectory.speed=-1"], "trajectory.speed"),
+    (["run", "--set", "trajectory.period=fast"], "trajectory.period"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     r = _cli(*args)

@@ -14,7 +14,7 @@ from wmr_mj.compiled_loop import OBS, compile_loop
 from wmr_mj.loop import run_loop
 from wmr_mj.scenario import resolve
 
-_SLOW_CIRCLE = {"trajectory.period": 360.0}  # a 0 period means the run's own short duration
+_SLOW_CIRCLE = {"trajectory.period": 360.0}  # the paper's lap, as the default
 
 CASES = {
     "mujoco-pd-afc-noise": {"plant": "mujoco", "disturbance.name": "none", "duration": 1.0,
@@ -84,9 +84,10 @@ def test_compiled_and_python_loops_give_the_same_bits(name):
 
 
 def test_contacts_with_the_environment_are_counted_alike():
-    # The island collision of tests/test_restricted_environment.py, over its first 3 s.
-    over = {"trajectory.name": "roundabout", "trajectory.offset": 3.0, "plant": "mujoco",
-            "disturbance.name": "none", "duration": 3.0}
+    # The island collision of tests/test_restricted_environment.py, within 3 s: the route driven
+    # in 3 s (at the paper's speed the robot would reach the island after minutes).
+    over = {"trajectory.name": "roundabout", "trajectory.offset": 3.0, "trajectory.period": 3.0,
+            "plant": "mujoco", "disturbance.name": "none", "duration": 3.0}
     compiled = _run(over, True)
     _same(compiled, _run(over, False))
     assert compiled[0].plant.env_contacts > 0

@@ -225,7 +225,7 @@ def test_waypoint_fitter_fits_or_refuses_cleanly(points, duration, closed):
         ref = WaypointSpline(np.array(points, dtype=float).reshape(-1, 2), duration, closed=closed)
     except InputError:
         return
-    table = ref.tabulate(np.linspace(0, duration, 50))
+    table = ref.tabulate(np.linspace(0, 2 * duration, 50))
     assert np.isfinite(table).all()
 
 
@@ -236,11 +236,11 @@ def test_csv_loader_loads_or_refuses_cleanly(tmp_path, text):
     f = tmp_path / "p.csv"
     f.write_text(text)
     try:
-        ref = load_csv_reference(str(f), 10.0)
+        ref = load_csv_reference(str(f))
     except InputError as e:
         assert "\n" not in str(e)
         return
-    assert np.isfinite(ref.tabulate(np.linspace(0, ref.duration, 20))).all()
+    assert np.isfinite(ref.tabulate(np.linspace(0, 2 * ref.period, 20))).all()
 
 
 

@@ -9,9 +9,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import wmr_mj.environment.registry  # noqa: F401  (registers the roundabout)
+from wmr_mj.build import build
 from wmr_mj.errors import InputError
+from wmr_mj.scenario import resolve
 from wmr_mj.trajectories import registry
-from wmr_mj.trajectories.base import AX, AY, PSI, PSI_DOT, VX, VY, Reference, X, Y
+from wmr_mj.trajectories.base import (
+    AX,
+    AY,
+    PAPER_PERIOD,
+    PAPER_ROUTE_LENGTH,
+    PAPER_ROUTE_SPEED,
+    PSI,
+    PSI_DOT,
+    VX,
+    VY,
+    Reference,
+    Timing,
+    X,
+    Y,
+)
 from wmr_mj.trajectories.circle import Circle
 from wmr_mj.trajectories.csvfile import load_csv_reference
 from wmr_mj.trajectories.leaf import Leaf
@@ -37,8 +54,9 @@ def write_csv(path: Path, header: str, rows) -> Path:
 # --- the shared checks ----------------------------------------------------------------------------
 
 def check_kinematics(ref: Reference, n: int = N_SAMPLES) -> np.ndarray:
-    """Velocity, acceleration and heading columns agree with the position column; C²; clamping."""
-    big_t = ref.duration
+    """Velocity, acceleration and heading columns agree with the position column over one period;
+    C²; the start before 0; laps or rest after the period."""
+    big_t = ref.period
     t = np.linspace(0.0, big_t, n)
     h = t[1] - t[0]
     r = ref.tabulate(t)
@@ -75,13 +93,22 @@ def check_kinematics(ref: Reference, n: int = N_SAMPLES) -> np.ndarray:
     psi_dot_tol = 1e-4 * psi_dot_scale + np.abs(np.diff(r[:, PSI_DOT])).max()  # as for acc
     assert np.abs(fd_psi - r[1:-1, PSI_DOT])[inner].max() <= psi_dot_tol
 
-    # duration respected: times outside [0, duration] are clamped
-    outside = ref.tabulate(np.array([-5.0, 0.0, big_t, big_t + 5.0]))
-    np.testing.assert_array_equal(outside[0], outside[1])
-    np.testing.assert_array_equal(outside[3], outside[2])
+    # before 0: the start; after the period: the next lap, or at rest on the goal
     others = [c for c in range(8) if c != PSI]  # psi is unwrapped along each tabulated grid
-    np.testing.assert_allclose(outside[1:3][:, others], r[[0, -1]][:, others], rtol=0, atol=1e-12)
-    assert np.abs(np.angle(np.exp(1j * (outside[1:3, PSI] - r[[0, -1], PSI])))).max() < 1e-9
+    before = ref.tabulate(np.array([-5.0, 0.0]))
+    np.testing.assert_array_equal(before[0], before[1])
+    np.testing.assert_allclose(before[1, others], r[0, others], rtol=0, atol=1e-12)
+    later = np.array([1e-3, 0.3, 0.7]) * big_t
+    after = ref.tabulate(big_t + later)
+    if ref.laps:
+        np.testing.assert_allclose(after[:, others], ref.tabulate(later)[:, others], rtol=0,
+                                   atol=1e-9 * (np.abs(r[:, others]).max() + 1.0))
+    else:
+        np.testing.assert_array_equal(after[:, [VX, VY, AX, AY]], 0.0)
+        np.testing.assert_allclose(after[:, [X, Y]], r[[-1, -1, -1]][:, [X, Y]], atol=1e-12)
+    end = ref.tabulate(np.array([big_t]))
+    np.testing.assert_allclose(end[0, [X, Y]], r[-1, [X, Y]], rtol=0, atol=1e-12)
+    assert np.abs(np.angle(np.exp(1j * (end[0, PSI] - r[-1, PSI])))) < 1e-9
 
     # traversed once: polyline length = speed integral = the path's own length
     arc = np.hypot(*np.diff(pos, axis=0).T).sum()
@@ -101,7 +128,7 @@ def check_closed(r: np.ndarray, turns: int | None) -> None:
 
 def check_constant_speed(ref: Reference, r: np.ndarray, rel: float) -> None:
     speed = np.hypot(r[:, VX], r[:, VY])
-    np.testing.assert_allclose(speed, ref.length / ref.duration, rtol=rel)
+    np.testing.assert_allclose(speed, ref.length / ref.period, rtol=rel)
 
 
 def check_rests_at_ends(r: np.ndarray) -> None:
@@ -119,10 +146,10 @@ def check_through(ref: Reference, r: np.ndarray, points) -> None:
 def test_check_kinematics_detects_an_acceleration_jump() -> None:
     """The C² check is not vacuous: two half circles of different radii fail it."""
     class Jump:
-        duration, length = 2.0, 0.0
+        period, length, laps = 2.0, 0.0, False
 
         def tabulate(self, t: np.ndarray) -> np.ndarray:
-            tc = np.clip(t, 0.0, self.duration)
+            tc = np.clip(t, 0.0, self.period)
             a = np.where(tc < 1.0, 1.0, 2.0)
             out = np.zeros((len(tc), 8))
             out[:, X] = np.where(tc < 1.0, 0.5 * tc**2, 0.5 + (tc - 1) + (tc - 1) ** 2)
@@ -197,7 +224,7 @@ def test_leaf_rejects_bad_options(kwargs: dict, field: str) -> None:
 
 def test_csv_open_waypoints(tmp_path: Path) -> None:
     ref = load_csv_reference(write_csv(tmp_path / "open.csv", "x,y", OPEN_POINTS), 40.0)
-    assert isinstance(ref, WaypointSpline) and not ref.closed and ref.duration == 40.0
+    assert isinstance(ref, WaypointSpline) and not ref.closed and ref.period == 40.0
     r = check_kinematics(ref)
     check_rests_at_ends(r)
     np.testing.assert_allclose(r[[0, -1]][:, [X, Y]], [OPEN_POINTS[0], OPEN_POINTS[-1]],
@@ -235,9 +262,10 @@ def test_csv_self_crossing_waypoints(tmp_path: Path) -> None:
 def test_csv_timed_samples(tmp_path: Path) -> None:
     t = np.arange(5.0, 16.0)
     rows = np.c_[t, t - 5.0, 2.0 * np.sin(t / 2.0)]
-    ref = load_csv_reference(write_csv(tmp_path / "timed.csv", "t,x,y", rows), 360.0)
+    path = write_csv(tmp_path / "timed.csv", "t,x,y", rows)
+    ref = load_csv_reference(path)
     assert isinstance(ref, TimedSpline)
-    assert ref.duration == pytest.approx(10.0)  # its own span, times shifted to start at 0
+    assert ref.period == pytest.approx(10.0)  # its own span, times shifted to start at 0
     r = check_kinematics(ref)
     np.testing.assert_allclose(ref.tabulate(t - 5.0)[:, [X, Y]], rows[:, 1:], atol=1e-12)
     assert r[0, X] == pytest.approx(0.0)
@@ -246,7 +274,7 @@ def test_csv_timed_samples(tmp_path: Path) -> None:
 def test_csv_header_tolerates_spaces_case_and_trailing_blank_lines(tmp_path: Path) -> None:
     path = tmp_path / "p.csv"
     path.write_text(" X , Y \n0, 0\n2,1\n 4 ,0\n\n\n")
-    assert isinstance(load_csv_reference(path, 10.0), WaypointSpline)
+    assert isinstance(load_csv_reference(path), WaypointSpline)
 
 
 def test_waypoint_spline_options() -> None:
@@ -289,7 +317,7 @@ def test_timed_spline_rejects() -> None:
         TimedSpline([0.0, 2.0, 1.0], [[0, 0], [1, 1], [2, 0]])
     with pytest.raises(InputError):
         TimedSpline([0.0, 1.0, 2.0], [[0, 0], [1, 1]])
-    assert TimedSpline([0.0, 1.0, 2.0], [[0, 0], [1, 1], [2, 0]], bc_type="natural").duration == 2
+    assert TimedSpline([0.0, 1.0, 2.0], [[0, 0], [1, 1], [2, 0]], bc_type="natural").period == 2
 
 
 BAD_CSV = {
@@ -314,7 +342,7 @@ def test_bad_csv(tmp_path: Path, case: str) -> None:
     path = tmp_path / "bad.csv"
     path.write_text(text)
     with pytest.raises(InputError) as err:
-        load_csv_reference(path, 30.0)
+        load_csv_reference(path)
     assert err.value.field == "trajectory"
     assert str(path) in str(err.value) and expected in str(err.value)
     assert "\n" not in str(err.value)
@@ -327,45 +355,155 @@ def test_unreadable_csv(tmp_path: Path, kind: str) -> None:
     if kind == "not utf-8":
         path.write_bytes(b"x,y\n0,0\n1,\xe9\n")
     with pytest.raises(InputError) as err:
-        load_csv_reference(path, 30.0)
+        load_csv_reference(path)
     assert err.value.field == "trajectory" and str(path) in str(err.value)
 
 
 # --- registry -------------------------------------------------------------------------------------
 
 def test_defaults_are_plain_data_and_build() -> None:
-    assert {"circle", "leaf"} <= set(TRAJECTORY_DEFAULTS)
+    assert {"circle", "leaf", "roundabout"} <= set(TRAJECTORY_DEFAULTS)
     assert TRAJECTORY_DEFAULTS["circle"] == {"radius": 5.0, "center": [0.0, 0.0],
                                              "direction": 1, "start_angle": -math.pi / 2,
-                                             "period": 0.0}
+                                             "period": 0.0, "speed": 0.0}
     json.loads(json.dumps(TRAJECTORY_DEFAULTS))
     for name, defaults in TRAJECTORY_DEFAULTS.items():
-        ref = make_reference({"name": name, **defaults}, 12.0)
-        assert ref.duration == 12.0 and isinstance(ref, Reference)
+        ref = make_reference({"name": name, **defaults})
+        assert isinstance(ref, Reference)
+        assert ref.period == pytest.approx(registry.DEFAULT_TIMINGS[name].period_for(ref.length))
 
 
-def test_period_sets_the_traversal_time_not_the_run() -> None:
-    ref = make_reference({"name": "circle", "period": 360.0}, 20.0)
-    assert ref.duration == 360.0
-    with pytest.raises(InputError, match="trajectory.period"):
-        make_reference({"name": "circle", "period": -1.0}, 20.0)
+def test_the_default_speeds_are_the_papers() -> None:
+    """One lap of the circle and the leaf in the paper's 360 s; the roundabout route at the paper
+    run's mean speed, its planned 52.2 m in 360 s, so that another route keeps the speed."""
+    assert make_reference({"name": "circle"}).period == PAPER_PERIOD == 360.0
+    assert make_reference({"name": "leaf"}).period == 360.0
+    route = make_reference({"name": "roundabout"})
+    assert route.length == pytest.approx(PAPER_ROUTE_LENGTH, abs=1e-4)  # the plan has not moved
+    assert route.period == pytest.approx(360.0, abs=1e-3)
+    longer = make_reference({"name": "roundabout", "exit": "west"})
+    assert longer.length > route.length + 5.0
+    assert longer.length / longer.period == pytest.approx(PAPER_ROUTE_SPEED, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["circle", "leaf", "roundabout"])
+def test_the_speed_at_a_time_does_not_depend_on_the_run(name: str) -> None:
+    """A 5 s run and a 360 s run see the same reference over their first 5 s: the speed is the
+    path's, not the run's."""
+    t = np.arange(0.0, 5.0, 1e-3)
+    short = build(resolve(overrides={"trajectory.name": name, "duration": 5.0,
+                                     "plant": "analytic"})).ref
+    full = make_reference(resolve(overrides={"trajectory.name": name})["trajectory"]).tabulate(
+        np.arange(0.0, 360.0, 1e-3))[: len(t)]
+    np.testing.assert_array_equal(short, full)
+    speed = np.hypot(short[:, VX], short[:, VY])
+    if name != "roundabout":  # the route starts from rest
+        assert speed == pytest.approx(make_reference({"name": name}).length / 360.0, rel=1e-9)
+
+
+def test_closed_paths_lap_again() -> None:
+    for name in ("circle", "leaf"):
+        ref = make_reference({"name": name})
+        t = np.linspace(0.0, 360.0, 7)
+        np.testing.assert_allclose(ref.tabulate(t + 360.0)[:, :PSI], ref.tabulate(t)[:, :PSI],
+                                   atol=1e-9)
+        r = ref.tabulate(np.arange(0.0, 900.0, 0.01))
+        turns = (r[-1, PSI] - r[0, PSI]) / (2 * np.pi)
+        assert turns == pytest.approx(2.5, abs=1e-3)  # 900 s: two laps and a half
+
+
+def test_the_route_rests_at_its_goal_after_a_smooth_arrival() -> None:
+    ref = make_reference({"name": "roundabout"})
+    big_t = ref.period
+    t = np.arange(0.0, 400.0, 1e-3)
+    r = ref.tabulate(t)
+    at_rest = t > big_t
+    assert at_rest.sum() > 30_000
+    np.testing.assert_array_equal(r[at_rest][:, [VX, VY, AX, AY, PSI_DOT]], 0.0)
+    assert (r[at_rest][:, [X, Y]] == r[at_rest][0, [X, Y]]).all()
+    assert np.ptp(r[at_rest, PSI]) == 0.0  # the heading holds
+    # the arrival: no jump in acceleration (the quintic ramp's acceleration is 0 at its end)
+    acc = np.hypot(r[:, AX], r[:, AY])
+    last = int(np.argmax(at_rest)) - 1
+    assert acc[last] < 1e-6 * acc.max()
+    assert np.abs(np.diff(acc)).max() < 1e-3 * acc.max()
+
+
+def test_period_and_speed_override_the_default() -> None:
+    assert make_reference({"name": "circle", "period": 120.0}).period == 120.0
+    ref = make_reference({"name": "circle", "speed": 0.5})
+    assert ref.period == pytest.approx(2 * np.pi * 5.0 / 0.5)
+    assert np.hypot(*ref.tabulate(np.array([3.0]))[0, [VX, VY]]) == pytest.approx(0.5)
+    route = make_reference({"name": "roundabout", "speed": 0.5})
+    assert route.period == pytest.approx(route.length / 0.5)
+    assert make_reference({"name": "roundabout", "period": 100.0}).period == 100.0
+    # 0 is the default timing, for either key
+    assert make_reference({"name": "leaf", "period": 0, "speed": 0.0}).period == 360.0
+
+
+@pytest.mark.parametrize("spec, field", [
+    ({"name": "circle", "period": -1.0}, "trajectory.period"),
+    ({"name": "circle", "period": "360"}, "trajectory.period"),
+    ({"name": "circle", "period": True}, "trajectory.period"),
+    ({"name": "circle", "speed": float("nan")}, "trajectory.speed"),
+    ({"name": "circle", "speed": -0.1}, "trajectory.speed"),
+    ({"name": "circle", "speed": 1e-320}, "trajectory.speed"),  # an infinite period
+    ({"name": "circle", "period": 100.0, "speed": 0.2}, "trajectory.speed"),
+])
+def test_bad_timings_are_refused(spec: dict, field: str) -> None:
+    with pytest.raises(InputError) as err:
+        make_reference(spec)
+    assert err.value.field == field and "\n" not in str(err.value)
+
+
+def test_csv_timing(tmp_path: Path) -> None:
+    lap = write_csv(tmp_path / "lap.csv", "x,y", CLOSED_POINTS)
+    ref = make_reference({"name": str(lap)})
+    assert ref.laps and ref.length / ref.period == pytest.approx(PAPER_ROUTE_SPEED)
+    assert make_reference({"name": str(lap), "period": 50.0}).period == 50.0
+    assert make_reference({"name": str(lap), "speed": 1.0}).period == pytest.approx(ref.length)
+    route = make_reference({"name": str(write_csv(tmp_path / "o.csv", "x,y", OPEN_POINTS))})
+    assert not route.laps
+    timed = write_csv(tmp_path / "timed.csv", "t,x,y", [[0, 0, 0], [1, 1, 0], [2, 2, 1]])
+    assert make_reference({"name": str(timed)}).period == 2.0
+    for key in ("period", "speed"):
+        with pytest.raises(InputError) as err:
+            make_reference({"name": str(timed), key: 3.0})
+        assert err.value.field == f"trajectory.{key}" and "own times" in str(err.value)
+
+
+def test_a_timed_csv_rests_after_its_last_sample(tmp_path: Path) -> None:
+    timed = write_csv(tmp_path / "timed.csv", "t,x,y", [[0, 0, 0], [1, 1, 0], [2, 2, 1]])
+    r = make_reference({"name": str(timed)}).tabulate(np.array([2.0 + 1e-9, 5.0]))
+    np.testing.assert_array_equal(r[:, [VX, VY, AX, AY]], 0.0)
+    np.testing.assert_allclose(r[:, [X, Y]], [[2.0, 1.0], [2.0, 1.0]])
+
+
+def test_closed_csv_laps_join_without_an_acceleration_jump(tmp_path: Path) -> None:
+    ref = make_reference({"name": str(write_csv(tmp_path / "l.csv", "x,y", CLOSED_POINTS)),
+                          "period": 30.0})
+    h = 1e-6
+    seam = ref.tabulate(np.array([30.0 - h, 30.0 + h, 15.0 - h, 15.0 + h]))
+    jump = np.abs(seam[1, [AX, AY]] - seam[0, [AX, AY]]).max()
+    smooth = np.abs(seam[3, [AX, AY]] - seam[2, [AX, AY]]).max()  # mid-lap, over the same 2h
+    assert jump < 10 * smooth + 1e-9
 
 
 def test_make_reference_options() -> None:
-    ref = make_reference({"name": "circle", "radius": 3, "center": [1, 2], "direction": -1}, 9.0)
+    ref = make_reference({"name": "circle", "radius": 3, "center": [1, 2], "direction": -1})
     assert isinstance(ref, Circle) and (ref.radius, ref.center, ref.direction) == (3, (1, 2), -1)
-    assert isinstance(make_reference({"name": "leaf", "size": 4.0}, 9.0), Leaf)
+    assert isinstance(make_reference({"name": "leaf", "size": 4.0}), Leaf)
 
 
 def test_make_reference_csv(tmp_path: Path) -> None:
     path = write_csv(tmp_path / "lap.CSV", "x,y", CLOSED_POINTS)
-    ref = make_reference({"name": str(path)}, 25.0)
-    assert isinstance(ref, WaypointSpline) and ref.duration == 25.0
+    ref = make_reference({"name": str(path), "period": 25.0})
+    assert isinstance(ref, WaypointSpline) and ref.period == 25.0
     with pytest.raises(InputError) as err:
-        make_reference({"name": str(path), "radius": 2.0}, 25.0)
+        make_reference({"name": str(path), "radius": 2.0})
     assert err.value.field == "trajectory.radius"
     with pytest.raises(InputError) as err:
-        make_reference({"name": str(tmp_path / "missing.csv")}, 25.0)
+        make_reference({"name": str(tmp_path / "missing.csv")})
     assert "missing.csv" in str(err.value)
 
 
@@ -390,38 +528,54 @@ def test_make_reference_csv(tmp_path: Path) -> None:
 ])
 def test_make_reference_errors(spec: dict, field: str, text: str) -> None:
     with pytest.raises(InputError) as err:
-        make_reference(spec, 30.0)
+        make_reference(spec)
     assert err.value.field == field
     assert text in str(err.value) and "\n" not in str(err.value)
 
 
-def test_make_reference_rejects_bad_spec_and_duration() -> None:
+def test_make_reference_rejects_a_spec_that_is_not_a_table() -> None:
     with pytest.raises(InputError):
-        make_reference("circle", 30.0)  # type: ignore[arg-type]
-    with pytest.raises(InputError) as err:
-        make_reference({"name": "circle"}, 0.0)
-    assert err.value.field == "duration"
+        make_reference("circle")  # type: ignore[arg-type]
 
 
 def test_register_a_new_reference() -> None:
-    def straight(duration: float, speed: float = 1.0, heading: float = 0.0) -> Reference:
-        return WaypointSpline([[0, 0], [speed * duration / 2, 0.1], [speed * duration, 0]],
-                              duration)
+    def straight(timing: Timing, length: float = 10.0, heading: float = 0.0) -> Reference:
+        return WaypointSpline([[0, 0], [length / 2, 0.1], [length, 0]], timing)
 
     try:
-        register("straightish", straight)
-        assert TRAJECTORY_DEFAULTS["straightish"] == {"speed": 1.0, "heading": 0.0, "period": 0.0}
-        ref = make_reference({"name": "straightish", "speed": 2.0}, 10.0)
-        assert ref.tabulate(np.array([10.0]))[0, X] == pytest.approx(20.0)
+        register("straightish", straight, Timing(speed=1.0))
+        assert TRAJECTORY_DEFAULTS["straightish"] == {"length": 10.0, "heading": 0.0,
+                                                      "period": 0.0, "speed": 0.0}
+        ref = make_reference({"name": "straightish", "length": 20.0})
+        assert ref.period == pytest.approx(ref.length)  # 1 m/s, the default it registered
+        assert ref.tabulate(np.array([ref.period]))[0, X] == pytest.approx(20.0)
+        assert make_reference({"name": "straightish", "period": 5.0}).period == 5.0
         with pytest.raises(InputError) as err:
-            make_reference({"name": "straightish", "sped": 2.0}, 10.0)
-        assert "did you mean 'speed'" in str(err.value)
+            make_reference({"name": "straightish", "lenght": 2.0})
+        assert "did you mean 'length'" in str(err.value)
         with pytest.raises(InputError) as err:
-            make_reference({"name": "nope"}, 10.0)
+            make_reference({"name": "nope"})
         assert "straightish" in str(err.value)
     finally:
-        registry.REFERENCES.pop("straightish", None)
-        registry.TRAJECTORY_DEFAULTS.pop("straightish", None)
-        registry._OPTIONS.pop("straightish", None)
+        for table in (registry.REFERENCES, registry.TRAJECTORY_DEFAULTS, registry._OPTIONS,
+                      registry.DEFAULT_TIMINGS):
+            table.pop("straightish", None)
     with pytest.raises(InputError):
         register("lap.csv", straight)
+    with pytest.raises(TypeError, match="speed"):
+        register("clash", lambda timing, speed=1.0: Circle(timing))
+
+
+def test_an_old_scenario_file_with_period_0_loads_at_the_paper_speed(tmp_path: Path) -> None:
+    """scenario.toml files written before `speed` existed hold `period = 0`: they load, and 0 is
+    now the path's own speed (one lap in 360 s), not the run's duration."""
+    from wmr_mj.scenario import to_toml
+
+    old = resolve(overrides={"plant": "analytic", "duration": 20.0})
+    del old["trajectory"]["speed"]
+    assert old["trajectory"]["period"] == 0.0
+    path = tmp_path / "scenario.toml"
+    path.write_text(to_toml(old))
+    sc = resolve(path)
+    assert sc["trajectory"]["speed"] == 0.0
+    assert build(sc).reference.period == 360.0

@@ -55,7 +55,7 @@ def build(sc: dict[str, Any]) -> RunParts:
     n = int(round(duration / dt))
     t = np.arange(n) * dt
     env = make_environment(sc)
-    reference = make_reference(sc["trajectory"], duration)
+    reference = make_reference(sc["trajectory"])
     ref = reference.tabulate(t)
     dist = disturbance_table(sc["disturbance"], t)
     if sc["plant"] == "mujoco":

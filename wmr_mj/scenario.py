@@ -4,8 +4,8 @@ Precedence (lowest to highest): DEFAULTS below < the TOML file (`--config`) < co
 (and sweep values), each given as a dotted key such as `disturbance.amplitude`. The resolved
 scenario is written back as scenario.toml, so that `run --config DIR/scenario.toml` repeats it.
 
-The defaults reproduce the paper: circle, pd-afc, the paper disturbance, the mujoco plant, 360 s
-at 1 ms.
+The defaults reproduce the paper: circle (one lap in 360 s, the paper's speed, whatever the
+duration), pd-afc, the paper disturbance, the mujoco plant, 360 s at 1 ms.
 """
 
 from __future__ import annotations
@@ -211,6 +211,9 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
     traj = sc["trajectory"]
     if not isinstance(traj.get("name"), str):
         raise InputError("trajectory.name", traj.get("name"), "a built-in name or a .csv path")
+    from wmr_mj.trajectories.registry import timing_of
+
+    timing_of(traj)  # period and speed: numbers >= 0, not both set (the rest is built later)
     return sc
 
 

@@ -254,7 +254,7 @@ def _check_builders(tasks: Sequence[Task]) -> None:
         if key in seen:
             continue
         seen.add(key)
-        make_reference(sc["trajectory"], float(sc["duration"]))
+        make_reference(sc["trajectory"])
         make_environment(sc)
 
 

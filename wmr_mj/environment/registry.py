@@ -16,6 +16,7 @@ import numpy as np
 from wmr_mj.environment.roundabout import Box, Cylinder, Roundabout
 from wmr_mj.errors import InputError
 from wmr_mj.planning.laser_simulator import Plan, PlannerConfig, plan
+from wmr_mj.trajectories.base import PAPER_ROUTE, Timing
 from wmr_mj.trajectories.registry import register
 from wmr_mj.trajectories.spline import WaypointSpline
 
@@ -64,10 +65,12 @@ def offset_path(xy: np.ndarray, offset: float) -> np.ndarray:
     return xy + offset * weight[:, None] * normal
 
 
-def roundabout_reference(duration: float, entry: str = "south", exit: str = "north",
-                         side: str = "right", lane: str = "inner", margin: float = 0.5,
-                         offset: float = 0.0) -> WaypointSpline:
-    """The laser-simulator path from `entry` to `exit`, traversed rest to rest in `duration`.
+def roundabout_reference(timing: float | Timing = PAPER_ROUTE, entry: str = "south",
+                         exit: str = "north", side: str = "right", lane: str = "inner",
+                         margin: float = 0.5, offset: float = 0.0) -> WaypointSpline:
+    """The laser-simulator path from `entry` to `exit`, traversed rest to rest at `timing` (by
+    default the paper run's mean speed, base.PAPER_ROUTE, whatever the route's length), then
+    at rest on the goal.
 
     `offset` shifts the reference sideways (left of travel: towards the island for right-hand
     traffic), to drive a deliberately wrong path into the obstacles.
@@ -77,7 +80,7 @@ def roundabout_reference(duration: float, entry: str = "south", exit: str = "nor
     if lane not in ("inner", "outer"):
         raise InputError("trajectory.lane", lane, "'inner' or 'outer'")
     _, p = planned(str(entry), str(exit), side, lane, float(margin))
-    return WaypointSpline(offset_path(np.asarray(p.path_xy, float), float(offset)), duration)
+    return WaypointSpline(offset_path(np.asarray(p.path_xy, float), float(offset)), timing)
 
 
 def make_environment(scenario: dict[str, Any]) -> Environment | None:
@@ -98,4 +101,5 @@ def plan_to_dict(p: Plan) -> dict[str, Any]:
                                                         "min_clearance")}
 
 
-register("roundabout", roundabout_reference)
+# A route is driven at the paper run's mean speed, not in a fixed time.
+register("roundabout", roundabout_reference, PAPER_ROUTE)

@@ -1,9 +1,10 @@
 """The paper's circular path (Sec. 4, Fig. 4), in closed form.
 
-P(t) = c + R (cos θ, sin θ) with θ = θ0 + dir · 2π t / T: one lap in the duration T at the constant
-speed 2πR/T. P starts on the path, already at that speed, so no start-up transient belongs to the
-reference itself. With the default θ0 = -π/2 and dir = +1, P starts at the bottom of the circle
-heading along +x, which is where a robot at rest with heading 0 naturally joins it.
+P(t) = c + R (cos θ, sin θ) with θ = θ0 + dir · 2π t / T: one lap in the period T (by default the
+paper's 360 s) at the constant speed 2πR/T, lap after lap for as long as the run lasts. P starts
+on the path, already at that speed, so no start-up transient belongs to the reference itself. With
+the default θ0 = -π/2 and dir = +1, P starts at the bottom of the circle heading along +x, which is
+where a robot at rest with heading 0 naturally joins it.
 
 The option checks at the bottom are shared by every built-in reference of this package.
 """
@@ -17,22 +18,23 @@ from typing import Any
 import numpy as np
 
 from wmr_mj.errors import InputError
-from wmr_mj.trajectories.base import heading_columns
+from wmr_mj.trajectories.base import PAPER_PERIOD, Timing, heading_columns, period_seconds
 
 
 class Circle:
-    """One lap of a circle at constant speed, in `duration` seconds."""
+    """A circle at constant speed, one lap every `period` seconds (or a Timing), lapping on."""
 
     closed = True
+    laps = True
 
-    def __init__(self, duration: float, radius: float = 5.0,
+    def __init__(self, period: float | Timing = PAPER_PERIOD, radius: float = 5.0,
                  center: Sequence[float] = (0.0, 0.0), direction: int = 1,
                  start_angle: float = -math.pi / 2) -> None:
-        self.duration = check_duration(duration)
         self.radius = check_positive("trajectory.radius", radius)
         self.center = check_point("trajectory.center", center)
         self.direction = check_direction("trajectory.direction", direction)
         self.start_angle = check_finite("trajectory.start_angle", start_angle)
+        self.period = period_seconds(period, self.length)
 
     @property
     def length(self) -> float:
@@ -40,9 +42,9 @@ class Circle:
         return 2.0 * math.pi * self.radius
 
     def tabulate(self, t: np.ndarray) -> np.ndarray:
-        """Columns of base.COLUMNS at times t (clamped to [0, duration])."""
-        tc = np.clip(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0, self.duration)
-        omega = self.direction * 2.0 * math.pi / self.duration
+        """Columns of base.COLUMNS at times t (from 0 on; lap after lap)."""
+        tc = np.maximum(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0)
+        omega = self.direction * 2.0 * math.pi / self.period
         theta = self.start_angle + omega * tc
         c, s = np.cos(theta), np.sin(theta)
         r = self.radius
@@ -78,11 +80,6 @@ def check_positive(field: str, value: Any) -> float:
     if not _is_number(value) or not math.isfinite(float(value)) or float(value) <= 0.0:
         raise InputError(field, value, "a finite number > 0")
     return float(value)
-
-
-def check_duration(value: Any) -> float:
-    """The duration of a reference: a finite number of seconds > 0."""
-    return check_positive("duration", value)
 
 
 def check_point(field: str, value: Any) -> tuple[float, float]:

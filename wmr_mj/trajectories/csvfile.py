@@ -1,7 +1,7 @@
 """A reference from a CSV file of the contract: header `x,y` (waypoints of P, metres; a C² path is
-fitted through them and traversed in the scenario's duration, see spline.WaypointSpline) or
-`t,x,y` (timed samples of P; the reference lasts from the first to the last t, see
-spline.TimedSpline).
+fitted through them and traversed at its Timing, by default the paper route's mean speed
+base.PAPER_ROUTE_SPEED, see spline.WaypointSpline) or `t,x,y` (timed samples of P; the reference
+keeps their times, from the first to the last t, see spline.TimedSpline).
 
 Every problem with the file is one InputError on the field `trajectory`, whose value names the
 file (and the line and column, for a bad cell).
@@ -17,24 +17,35 @@ from pathlib import Path
 import numpy as np
 
 from wmr_mj.errors import InputError
-from wmr_mj.trajectories.base import Reference
+from wmr_mj.trajectories.base import PAPER_ROUTE, Reference, Timing
 from wmr_mj.trajectories.spline import TimedSpline, WaypointSpline
+
+# The speed of a waypoint file when the scenario sets none: the paper's roundabout route speed,
+# so that the `path.csv` written by `wmr-mj plan roundabout` is driven as the built-in route is.
+CSV_TIMING = PAPER_ROUTE
 
 HEADERS: tuple[tuple[str, ...], ...] = (("x", "y"), ("t", "x", "y"))
 _ALLOWED_HEADERS = "a header line 'x,y' (waypoints) or 't,x,y' (timed samples)"
 
 
-def load_csv_reference(path: str | os.PathLike[str], duration: float) -> Reference:
+def load_csv_reference(path: str | os.PathLike[str], timing: float | Timing | None = None
+                       ) -> Reference:
     """Read a trajectory CSV and return its reference.
 
-    An `x,y` file becomes a WaypointSpline traversed in `duration`; a `t,x,y` file a TimedSpline
-    with its own duration (`duration` is then unused).
+    An `x,y` file becomes a WaypointSpline traversed at `timing` (seconds of one traversal or a
+    Timing; None: CSV_TIMING); a `t,x,y` file a TimedSpline with its own times, which refuses a
+    timing.
     """
     header, rows = _read(Path(path))
     columns = np.array(rows, dtype=float).reshape(len(rows), len(header))
+    if header == ("t", "x", "y") and timing is not None:
+        given = timing if isinstance(timing, Timing) else Timing(period=timing)
+        key = "period" if given.period > 0 else "speed"
+        raise InputError(f"trajectory.{key}", getattr(given, key),
+                         f"0 for {path}: a t,x,y file keeps its own times")
     try:
         if header == ("x", "y"):
-            return WaypointSpline(columns, duration)
+            return WaypointSpline(columns, CSV_TIMING if timing is None else timing)
         t = columns[:, 0]
         if len(t) >= 2:
             steps = np.diff(t)
@@ -45,7 +56,7 @@ def load_csv_reference(path: str | os.PathLike[str], duration: float) -> Referen
                                  f"t = {float(t[i - 1])!r}", "strictly increasing t")
         return TimedSpline(t, columns[:, 1:])
     except InputError as err:
-        if err.field == "trajectory":
+        if err.field in ("trajectory", "trajectory.period", "trajectory.speed"):
             raise
         raise InputError("trajectory", f"{path}: {err.value}", err.allowed) from None
 

@@ -21,8 +21,9 @@ acceleration has no jumps. It is one simple closed loop, as "simple leaf" sugges
 four-petal rose r = a cos 2θ, which crosses itself at the centre. With the defaults (a = 5 m,
 b = 2.5 m, ρ = 0.5 m) the leaf is 10 m long, the 5 m circle's diameter, and 23.42 m round.
 
-Timing. P moves at the constant speed length / duration (like the circle), starting at the middle
-of the lower side, (cx, cy − b), heading along +x for direction = +1 (counter-clockwise), as the
+Timing. P moves at the constant speed length / period (like the circle: one lap in the paper's
+360 s by default, lap after lap for as long as the run lasts), starting at the middle of the lower
+side, (cx, cy − b), heading along +x for direction = +1 (counter-clockwise), as the
 circle does. The constant-speed parameter u(t) is the exact inverse of the arc length: s(u) is
 integrated by Gauss–Legendre quadrature to machine precision and inverted by Newton's method, and
 the velocity and acceleration follow from the chain rule on the closed-form derivatives of x(u),
@@ -38,8 +39,8 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
 from wmr_mj.errors import InputError
-from wmr_mj.trajectories.base import heading_columns
-from wmr_mj.trajectories.circle import check_direction, check_duration, check_point, check_positive
+from wmr_mj.trajectories.base import PAPER_PERIOD, Timing, heading_columns, period_seconds
+from wmr_mj.trajectories.circle import check_direction, check_point, check_positive
 
 # Arc-length table: cells of the curve parameter, each integrated by Gauss-Legendre. The speed
 # |dP/du| is analytic and varies by a factor of a few, so 512 cells of 8 nodes reach rounding.
@@ -49,14 +50,14 @@ _NEWTON_STEPS = 1
 
 
 class Leaf:
-    """One lap of a pointed leaf at constant speed, in `duration` seconds (see module doc)."""
+    """A pointed leaf at constant speed, one lap every `period` seconds (see module doc)."""
 
     closed = True
+    laps = True
 
-    def __init__(self, duration: float, size: float = 5.0, half_width: float = 2.5,
-                 tip_radius: float = 0.5, center: Sequence[float] = (0.0, 0.0),
-                 direction: int = 1) -> None:
-        self.duration = check_duration(duration)
+    def __init__(self, period: float | Timing = PAPER_PERIOD, size: float = 5.0,
+                 half_width: float = 2.5, tip_radius: float = 0.5,
+                 center: Sequence[float] = (0.0, 0.0), direction: int = 1) -> None:
         self.size = check_positive("trajectory.size", size)
         self.half_width = check_positive("trajectory.half_width", half_width)
         if self.half_width > self.size:
@@ -82,6 +83,7 @@ class Leaf:
         # a C¹ first guess of w(s) (exact slopes 1/|dP/dw| at the knots), good to about 1e-8 m,
         # so that one Newton step (quadratic convergence) reaches rounding
         self._guess = CubicHermiteSpline(self._s_knots, knots, 1.0 / self._speed(knots))
+        self.period = period_seconds(period, self.length)
 
     def _derivatives(self, w: np.ndarray) -> tuple[np.ndarray, ...]:
         """P, dP/dw and d²P/dw² (each as x, y arrays) at curve parameters w."""
@@ -123,10 +125,11 @@ class Leaf:
         return np.clip(w, 0.0, 2.0 * math.pi)
 
     def tabulate(self, t: np.ndarray) -> np.ndarray:
-        """Columns of base.COLUMNS at times t (clamped to [0, duration])."""
-        tc = np.clip(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0, self.duration)
-        v = self.length / self.duration
-        w = self._parameter(v * tc)
+        """Columns of base.COLUMNS at times t (from 0 on; lap after lap)."""
+        tc = np.maximum(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0)
+        v = self.length / self.period
+        # the curve is C∞ and periodic in w, so the laps join without a jump in any column
+        w = self._parameter(np.mod(v * tc, self.length))
         x, y, x1, y1, x2, y2 = self._derivatives(w)
         speed2 = x1 * x1 + y1 * y1
         w_dot = v / np.sqrt(speed2)

@@ -4,14 +4,20 @@
 WaypointSpline. A cubic spline P(τ) through the waypoints, with τ the cumulative chord length
 (periodic for a closed path, not-a-knot for an open one), is reparametrised by its arc length s: a
 dense table of s(τ) (Gauss-Legendre on sub-cells of every knot interval) is inverted by a C² cubic
-spline τ(s) whose end slopes are the exact 1/|dP/dτ|. The path is then traversed once in the
-duration with s(t) from a SpeedProfile, and every column comes from the chain rule on the spline
-derivatives, so position, velocity and acceleration are consistent and the path is C².
+spline τ(s): on an open path with end slopes the exact 1/|dP/dτ|, on a closed one periodic (after
+its mean slope is taken out), so that laps join in C². Every column comes from the chain rule on
+the spline derivatives, so position, velocity and acceleration are consistent and the path is C².
 
-Speed profile rule: a closed path is traversed at constant speed (P starts on it at that speed, as
-on the circle); an open path starts and ends at rest, with quintic-smoothstep speed ramps over the
-first and last `ramp_fraction` of the duration and a constant cruise speed between. "constant"
-forces constant speed, "ramped" forces the rest-to-rest profile.
+The path is traversed once in its period (seconds, or a Timing: by default the paper route's mean
+speed, base.PAPER_ROUTE), whatever the run's duration, with s(t) from a SpeedProfile. Speed
+profile rule: a closed path is traversed at constant speed (P starts on it at that speed, as on
+the circle) and laps on; an open path starts and ends at rest, with quintic-smoothstep speed ramps
+over the first and last `ramp_fraction` of the period and a constant cruise speed between, and
+then rests at its goal. "constant" forces constant speed, "ramped" forces the rest-to-rest profile
+(a closed path driven so rests where it started). An open path at constant speed stops dead at its
+goal: its velocity jumps to zero there, which is what that choice asks for.
+
+TimedSpline keeps its samples' own times; after the last one P rests at the last point.
 """
 
 from __future__ import annotations
@@ -22,8 +28,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from wmr_mj.errors import InputError
-from wmr_mj.trajectories.base import heading_columns
-from wmr_mj.trajectories.circle import check_duration
+from wmr_mj.trajectories.base import PAPER_ROUTE, Timing, heading_columns, period_seconds
 
 SPEED_PROFILES: tuple[str, ...] = ("auto", "constant", "ramped")
 # Waypoints closer than this (metres) are the same point: duplicates and the closing point.
@@ -38,26 +43,34 @@ _MIN_SPEED_RATIO = 1e-3
 
 
 class SpeedProfile:
-    """Arc length s(t) along a path of `length` metres traversed in `duration` seconds.
+    """Arc length s(t) along a path of `length` metres traversed once in `period` seconds.
 
     ramp_fraction = 0 gives constant speed. Otherwise the speed rises from rest with the quintic
-    smoothstep h(x) = 6x⁵ − 15x⁴ + 10x³ over the first ramp_fraction · duration, cruises, and falls
+    smoothstep h(x) = 6x⁵ − 15x⁴ + 10x³ over the first ramp_fraction · period, cruises, and falls
     back to rest symmetrically; h' and h'' vanish at both ends of a ramp, so the tangential
-    acceleration and its rate are continuous (s is C³).
+    acceleration and its rate are continuous (s is C³), also where P comes to rest at the goal.
+    After the period, `laps` (constant speed only) goes round again, s taken modulo the length;
+    otherwise s stays at the length with ds/dt = d²s/dt² = 0.
     """
 
-    def __init__(self, length: float, duration: float, ramp_fraction: float = 0.0) -> None:
+    def __init__(self, length: float, period: float, ramp_fraction: float = 0.0,
+                 laps: bool = False) -> None:
         if not 0.0 <= ramp_fraction <= 0.5:
             raise InputError("trajectory.ramp_fraction", ramp_fraction, "a number in [0, 0.5]")
         self.length = float(length)
-        self.duration = float(duration)
-        self.ramp_time = ramp_fraction * self.duration
+        self.period = float(period)
+        self.ramp_time = ramp_fraction * self.period
+        self.laps = bool(laps) and self.ramp_time == 0.0
         # the two ramps together cover ramp_time at cruise speed (∫h = 1/2 on each)
-        self.cruise_speed = self.length / (self.duration - self.ramp_time)
+        self.cruise_speed = self.length / (self.period - self.ramp_time)
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """s, ds/dt and d²s/dt² at times t in [0, duration]."""
-        v, tr, big_t = self.cruise_speed, self.ramp_time, self.duration
+        """s, ds/dt and d²s/dt² at times t >= 0 (see the class doc for t > period)."""
+        v, tr, big_t = self.cruise_speed, self.ramp_time, self.period
+        if self.laps:
+            return np.mod(v * t, self.length), np.full_like(t, v), np.zeros_like(t)
+        arrived = t > big_t
+        t = np.minimum(t, big_t)
         s = v * (t - 0.5 * tr)
         s_dot = np.full_like(t, v)
         s_ddot = np.zeros_like(t)
@@ -70,11 +83,16 @@ class SpeedProfile:
                 s_ddot[mask] = sign * v / tr * 30.0 * xm**2 * (1.0 - xm) ** 2
         else:
             s = v * t
+        # at rest on the goal exactly, whatever rounding the formulas above leave
+        s[arrived] = self.length
+        s_dot[arrived] = 0.0
+        s_ddot[arrived] = 0.0
         return s, s_dot, s_ddot
 
 
 class WaypointSpline:
-    """A C² path through waypoints, traversed once in `duration` seconds (see module doc).
+    """A C² path through waypoints, traversed once in `period` seconds or at a Timing's speed
+    (by default the paper route's mean speed; see module doc).
 
     points: (n, 2) waypoints of P in metres. closed: None detects a closed path (first and last
     point equal within POINT_TOL); True closes it (the first point is appended when needed); False
@@ -82,9 +100,9 @@ class WaypointSpline:
     a closed path needs 3 distinct points plus the closing one (4 rows).
     """
 
-    def __init__(self, points: Any, duration: float, closed: bool | None = None,
-                 speed_profile: str = "auto", ramp_fraction: float = 0.1) -> None:
-        self.duration = check_duration(duration)
+    def __init__(self, points: Any, period: float | Timing = PAPER_ROUTE,
+                 closed: bool | None = None, speed_profile: str = "auto",
+                 ramp_fraction: float = 0.1) -> None:
         if speed_profile not in SPEED_PROFILES:
             raise InputError("trajectory.speed_profile", speed_profile, ", ".join(SPEED_PROFILES))
         if closed is not None and not isinstance(closed, bool):
@@ -122,16 +140,25 @@ class WaypointSpline:
         s_edges = np.concatenate(([0.0], np.cumsum(_cell_lengths(self._d1, edges))))
         self.length = float(s_edges[-1])
         self._tau_end = float(tau[-1])
-        self._tau_of_s = CubicSpline(
-            s_edges, edges,
-            bc_type=((1, 1.0 / speed_edges[0]), (1, 1.0 / speed_edges[-1])))
+        if closed:
+            # laps join at s = length: τ(s) minus its mean slope is periodic, and fitted as such
+            # its first and second derivatives agree across the join (the velocity and the
+            # acceleration of P do not jump from one lap to the next)
+            self._tau_of_s: Any = _PeriodicInverse(s_edges, edges)
+        else:
+            self._tau_of_s = CubicSpline(
+                s_edges, edges,
+                bc_type=((1, 1.0 / speed_edges[0]), (1, 1.0 / speed_edges[-1])))
 
+        self.period = period_seconds(period, self.length)
         constant = speed_profile == "constant" or (speed_profile == "auto" and closed)
-        self.profile = SpeedProfile(self.length, self.duration, 0.0 if constant else ramp_fraction)
+        self.profile = SpeedProfile(self.length, self.period, 0.0 if constant else ramp_fraction,
+                                    laps=closed and constant)
+        self.laps = self.profile.laps
 
     def tabulate(self, t: np.ndarray) -> np.ndarray:
-        """Columns of base.COLUMNS at times t (clamped to [0, duration])."""
-        tc = np.clip(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0, self.duration)
+        """Columns of base.COLUMNS at times t (from 0 on; laps or rests after the period)."""
+        tc = np.maximum(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0)
         s, s_dot, s_ddot = self.profile.evaluate(tc)
         s = np.clip(s, 0.0, self.length)
         tau = np.clip(self._tau_of_s(s), 0.0, self._tau_end)
@@ -155,7 +182,9 @@ class WaypointSpline:
 
 
 class TimedSpline:
-    """A C² interpolant of timed samples of P; its duration is the span of the sample times.
+    """A C² interpolant of timed samples of P; its period is the span of the sample times, and
+    after it P rests at the last sample (velocity and acceleration 0: a jump if the data end
+    moving).
 
     t: (n,) strictly increasing times (shifted to start at 0); xy: (n, 2) positions of P in
     metres; n >= 3. bc_type: "not-a-knot" (default: no end condition imposed on the data) or
@@ -163,6 +192,7 @@ class TimedSpline:
     """
 
     closed = False
+    laps = False
 
     def __init__(self, t: Any, xy: Any, bc_type: str = "not-a-knot") -> None:
         if bc_type not in ("not-a-knot", "natural"):
@@ -182,19 +212,38 @@ class TimedSpline:
             raise InputError("trajectory.t", f"t[{i + 1}] = {float(times[i + 1])!r} after "
                              f"t[{i}] = {float(times[i])!r}", "strictly increasing times")
         self.t0 = float(times[0])
-        self.duration = float(times[-1] - times[0])
+        self.period = float(times[-1] - times[0])
         self._path = CubicSpline(times - self.t0, pts, bc_type=bc_type)
         self.length = _spline_length(self._path.derivative(1), times - self.t0)
 
     def tabulate(self, t: np.ndarray) -> np.ndarray:
-        """Columns of base.COLUMNS at times t (clamped to [0, duration])."""
-        tc = np.clip(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0, self.duration)
+        """Columns of base.COLUMNS at times t (clamped to [0, period]; at rest after it)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float)).ravel()
+        tc = np.clip(t, 0.0, self.period)
         out = np.empty((tc.size, 8))
         out[:, 0:2] = self._path(tc)
         out[:, 2:4] = self._path(tc, 1)
         out[:, 4:6] = self._path(tc, 2)
+        out[t > self.period, 2:6] = 0.0
         out[:, 6], out[:, 7] = heading_columns(out[:, 2], out[:, 3], out[:, 4], out[:, 5])
         return out
+
+
+class _PeriodicInverse:
+    """τ(s) = k s + g(s) with g a periodic cubic spline, k = τ_end / length: a C² inverse of the
+    arc length whose derivatives are the same at s = 0 and s = length."""
+
+    def __init__(self, s_edges: np.ndarray, tau_edges: np.ndarray) -> None:
+        self._k = float(tau_edges[-1] / s_edges[-1])
+        g = tau_edges - self._k * s_edges
+        g[-1] = g[0]  # both 0 but for rounding; the periodic fit needs them equal
+        self._g = CubicSpline(s_edges, g, bc_type="periodic")
+
+    def __call__(self, s: np.ndarray, nu: int = 0) -> np.ndarray:
+        out = self._g(s, nu)
+        if nu == 0:
+            return out + self._k * s
+        return out + self._k if nu == 1 else out
 
 
 def _as_points(points: Any) -> np.ndarray:
