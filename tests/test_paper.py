@@ -48,3 +48,22 @@ def test_paper_reduced_matrix_writes_every_file_and_resumes(tmp_path, capsys):
     assert (out / "circle-pd-none-analytic" / "metrics.json").stat().st_mtime_ns == stamp
     doc = json.loads((out / "circle-pd-none-analytic" / "metrics.json").read_text())
     assert doc["scenario"]["duration"] == 1.0
+
+
+def test_quick_drives_the_papers_paths_at_the_papers_speed(tmp_path):
+    """`--quick` is the same physics for a shorter time: the first 60 s of the paper's 360 s
+    paths, so the leaf and the roundabout on MuJoCo without disturbance track as in the paper run
+    (driven in 60 s, they diverged)."""
+    out = tmp_path / "quick"
+    assert main(["paper", "--quick", "--trajectories", "leaf,roundabout", "--controllers",
+                 "pd-afc", "--disturbances", "none", "--plants", "mujoco", "--jobs", "2",
+                 "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "summary.csv").open()))
+    assert [(r["trajectory"], r["status"]) for r in rows] == [("leaf", "ok"), ("roundabout", "ok")]
+    assert all(float(r["rms_pos"]) < 0.005 for r in rows)
+    for r in rows:
+        doc = json.loads((out / f"{r['trajectory']}-pd-afc-none-mujoco" / "metrics.json")
+                         .read_text())
+        assert doc["scenario"]["duration"] == 60.0
+        assert doc["reference"]["period"] > 359.99 and doc["reference"]["period"] <= 360.0
+    assert "leaf 23.4 m in 360 s" in (out / "report.md").read_text()

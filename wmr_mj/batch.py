@@ -72,6 +72,7 @@ def summary_row(sc: dict[str, Any], doc: dict[str, Any]) -> dict[str, Any]:
            "controller": sc["controller"]["name"], "disturbance": sc["disturbance"]["name"],
            "plant": sc["plant"], "status": doc["status"], "diverged_at": doc["diverged_at"]}
     row.update({k: doc["metrics"].get(k) for k in METRIC_KEYS})
+    row["reference"] = doc.get("reference")  # for the report; not a summary.csv column
     return row
 
 

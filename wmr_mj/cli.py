@@ -105,7 +105,8 @@ def _parser() -> argparse.ArgumentParser:
     pp.add_argument("--duration", type=_positive_float("--duration"),
                     help="seconds per run (default 360, or 60 with --quick)")
     pp.add_argument("--quick", action="store_true",
-                    help=f"the same matrix, {QUICK:g} s per run, paths traversed once")
+                    help=f"the same matrix and physics for {QUICK:g} s a run: part of each "
+                    "path, at the path's own speed")
     pp.add_argument("--out", help="output folder (default recordings/paper[-quick])")
     pp.add_argument("--jobs", type=positive_int("--jobs"), help="worker processes (default: all "
                     "cores)")

@@ -18,6 +18,7 @@ from wmr_mj.metrics import compute_metrics
 from wmr_mj.outputs.files import atomic_savez, atomic_write_json, atomic_write_text
 from wmr_mj.outputs.recording import RECORDING_HZ, stride_for
 from wmr_mj.scenario import to_toml
+from wmr_mj.trajectories.registry import timing_summary
 
 
 def timeseries(res: LoopResult, ref: np.ndarray) -> dict[str, np.ndarray]:
@@ -126,6 +127,8 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
         "diverged_at": res.diverged_at,
         "reason": res.reason,
         "scenario": sc,
+        # the path's own timing, which a period or speed of 0 in the scenario leaves implicit
+        "reference": timing_summary(parts.reference),
         "metrics": metrics,
         # wall_s is the whole loop, the one-time load of its compiled kernels (compile_s)
         # included: what a user waits for.

@@ -90,6 +90,14 @@ STUDIES: dict[str, Study] = {s.name: s for s in (FRICTION_LIMIT,)}
 
 # --- the friction-limit report --------------------------------------------------------------
 
+def _timing_text(trajectory: dict[str, Any]) -> str:
+    """The path's own timing, which a period or speed of 0 in the scenario leaves implicit."""
+    from wmr_mj.trajectories.registry import make_reference, timing_summary
+
+    t = timing_summary(make_reference(trajectory))
+    return f"one traversal of {t['length']:.3g} m in {t['period']:.4g} s, {t['speed']:.3g} m/s"
+
+
 @dataclass
 class _Group:
     """The rows of one combination of the keys other than the amplitude, by amplitude."""
@@ -327,7 +335,7 @@ def friction_limit_report(study: Study, axes: Sequence[Axis], tasks: Sequence[Ta
          f"τd = [A sin(ωt + φ0), A cos(ωt + φ0)] on the right and left wheel, "
          f"ω = {sc['disturbance']['frequency']:g} rad/s, A from {_fmt(min(amps))} to "
          f"{_fmt(max(amps))} N m ({len(amps)} values); trajectory `{sc['trajectory']['name']}` "
-         f"(period {sc['trajectory'].get('period', 0):g} s), {sc['duration']:g} s per run, "
+         f"({_timing_text(sc['trajectory'])}), {sc['duration']:g} s per run, "
          f"dt = {sc['dt']:g} s" + (f", {repeats} seeds per point" if repeats > 1 else "")
          + (f"; set by --param: {', '.join(fixed)}" if fixed else "") + ".",
          "",

@@ -127,6 +127,26 @@ def claims(traj: str, plant: str, rows: Sequence[dict[str, Any]],
     return out
 
 
+def _paths_line(rows: Sequence[dict[str, Any]], duration: float) -> list[str]:
+    """How fast each path was driven (its own speed, not the run's duration), as report lines."""
+    parts = []
+    for traj in dict.fromkeys(r["trajectory"] for r in rows):
+        ref = next((r.get("reference") for r in rows
+                    if r["trajectory"] == traj and r.get("reference")), None)
+        if not ref:
+            continue
+        rests = ref["after_period"] == "rests"
+        share = duration / ref["period"]
+        driven = (f"a run lasts {100 * share:.0f} % of that" if share < 1 else
+                  "a run arrives and rests there" if rests else f"a run drives {share:.3g} laps")
+        parts.append(f"{traj} {ref['length']:.1f} m in {ref['period']:.0f} s "
+                     f"({ref['speed']:.3g} m/s{' mean, rest to rest' if rests else ''}; {driven})")
+    if not parts:
+        return []
+    return ["Paths, each at its own speed whatever the run's duration: " + "; ".join(parts)
+            + ".", ""]
+
+
 def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
                  timing: dict[str, float], obstacles: dict[str, list[dict[str, Any]]]) -> None:
     """Figures, paper.rrd and report.md from the run folders under `out`."""
@@ -172,6 +192,7 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
         "minus actual for the tracked point P. Replay every run side by side: "
         "`wmr-mj replay paper.rrd`. How each reading of the paper was made: "
         "`docs/paper-mapping.md`.", "",
+        *_paths_line(rows, duration),
         "## Metrics", "",
         "| trajectory | controller | disturbance | plant | status | rms x (m) | rms y (m) | "
         "rms pos (m) | max x (m) | max y (m) | max pos (m) | rms heading (rad) | effort rms "
