@@ -95,3 +95,20 @@ def test_reset_places_the_robot_and_its_speeds():
         assert (o.x, o.y, o.phi) == pytest.approx((1.0, 2.0, 0.5), abs=1e-9)
         assert (o.wr, o.wl) == pytest.approx((3.0, 3.0))
         assert o.px == pytest.approx(1.0 + P.d * math.cos(0.5))
+
+
+def test_measured_wheel_speeds_are_those_after_the_step_on_both_plants():
+    """Speed, acceleration and pose all belong to the end of the step just taken: the speed
+    reported after a step is the one before it plus dt times the step's measured acceleration
+    (MuJoCo's jointvel sensor would still give the speed the step started from)."""
+    for plant in (MujocoPlant(P), AnalyticPlant(P)):
+        o = plant.obs
+        for k in range(5):
+            before = (o.wr, o.wl)
+            plant.step(2.0 + k, -1.0, 0.5, 0.0)
+            assert (o.wr, o.wl) == pytest.approx(
+                (before[0] + plant.dt * o.ar, before[1] + plant.dt * o.al), rel=1e-9, abs=1e-12)
+            assert o.wr != before[0]
+        if isinstance(plant, MujocoPlant):
+            qvel = plant.data.qvel
+            assert (o.wr, o.wl) == (qvel[plant._vr], qvel[plant._vl])

@@ -37,12 +37,12 @@ def _mujoco_args(plant) -> tuple:
     from wmr_mj.plants.mujoco_plant import _BAD_WARNINGS
 
     m, d = plant.model, plant.data
-    ix = np.array([plant._ar, plant._al, plant._vr, plant._vl, plant._svr, plant._svl,
-                   plant._str, plant._stl, plant._touch_all, plant._touch_floor,
-                   int(plant._has_env)], dtype=np.int64)
+    ix = np.array([plant._ar, plant._al, plant._vr, plant._vl, plant._str, plant._stl,
+                   plant._touch_all, plant._touch_floor, int(plant._has_env)], dtype=np.int64)
     bad = np.array([int(w) for w in _BAD_WARNINGS], dtype=np.int64)
     # d.warning.number is a live view of MuJoCo's warning counters (not a copy).
-    return (m._address, d._address, float(m.opt.timestep), plant._qpos, plant._qacc,
+    return (m._address, d._address, float(m.opt.timestep), plant._qpos, plant._qvel,
+            plant._qacc,
             plant._sens, plant._ctrl, plant._qfrc, d.warning.number, bad, ix, float(plant._d))
 
 

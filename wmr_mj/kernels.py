@@ -103,10 +103,10 @@ def _too_far(rk, ob, max_error):
 
 
 @_jit
-def mujoco_chunk(k0, k1, ma, da, dt, qpos, qacc, sens, ctrl, qfrc, warn, bad, ix, d, ob, g,
-                 st, tab, ref, dist, noise, noisy, ba, bt, buf, max_error, pos):
+def mujoco_chunk(k0, k1, ma, da, dt, qpos, qvel, qacc, sens, ctrl, qfrc, warn, bad, ix, d, ob,
+                 g, st, tab, ref, dist, noise, noisy, ba, bt, buf, max_error, pos):
     """Steps k0..k1-1 on MuJoCo (MujocoPlant.step). ix: actuator r, l; wheel dof r, l;
-    sensordata of speed r, l, torque r, l, touch_all, touch_floor; 1 with an environment.
+    sensordata of torque r, l, touch_all, touch_floor; 1 with an environment.
     warn is a live view of MuJoCo's warning counters, bad the ones that end a run."""
     for k in range(k0, k1):
         pos[K] = k
@@ -122,9 +122,9 @@ def mujoco_chunk(k0, k1, ma, da, dt, qpos, qacc, sens, ctrl, qfrc, warn, bad, ix
         # sync() reads the real clock back.
         ob[0] += dt
         (ob[1], ob[2], ob[3], ob[4], ob[5], ob[6], ob[7], ob[10], ob[11]) = _observe(
-            qpos, sens, ob[3], d, ix[4], ix[5], ix[6], ix[7])
-        if ix[10]:  # MujocoPlant._count_contact
-            if sens[ix[8]] > sens[ix[9]]:
+            qpos, qvel, sens, ob[3], d, ix[2], ix[3], ix[4], ix[5])
+        if ix[8]:  # MujocoPlant._count_contact
+            if sens[ix[6]] > sens[ix[7]]:
                 pos[CONTACT_STEPS] += 1
                 if not pos[IN_CONTACT]:
                     pos[EVENTS] += 1

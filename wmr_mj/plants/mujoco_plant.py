@@ -3,7 +3,10 @@
 Motor torques go to the actuators (so the actuatorfrc sensors, the AFC torque sensors, see them);
 the disturbance goes to qfrc_applied on the wheel joints (so no sensor sees it, as on a real
 robot). The measured wheel acceleration is MuJoCo's qacc of the wheel joints after mj_step,
-which belongs to the step just taken (notes §8).
+which belongs to the step just taken. The measured wheel speeds are qvel after mj_step, read
+directly: MuJoCo evaluates its sensors (the model's jointvel `speed_*`) before integrating, so
+after mj_step they still hold the speeds the step started from, while the pose is the new one.
+The analytic plant reports the speeds at the end of its step too.
 
 Every array used per step is looked up once here: named access costs microseconds a call.
 """
@@ -60,8 +63,6 @@ class MujocoPlant:
         self._roll_v = int(m.joint("castor_roll").dofadr[0])
         self._str = int(m.sensor("torque_right").adr[0])
         self._stl = int(m.sensor("torque_left").adr[0])
-        self._svr = int(m.sensor("speed_right").adr[0])
-        self._svl = int(m.sensor("speed_left").adr[0])
         self._touch_all = int(m.sensor("touch_all").adr[0])
         self._touch_floor = int(m.sensor("touch_floor").adr[0])
         self._ar, self._al = int(m.actuator("wheel_right").id), int(m.actuator("wheel_left").id)
@@ -160,7 +161,8 @@ class MujocoPlant:
         o, s = self.obs, self._sens.tolist()
         o.t = self.data.time
         (o.x, o.y, o.phi, o.px, o.py, o.wr, o.wl, o.tr, o.tl) = observe(
-            self._qpos.tolist(), s, o.phi, self._d, self._svr, self._svl, self._str, self._stl)
+            self._qpos.tolist(), self._qvel.tolist(), s, o.phi, self._d, self._vr, self._vl,
+            self._str, self._stl)
         return s
 
     def _count_contact(self, touching: bool) -> None:
@@ -191,17 +193,17 @@ class MujocoPlant:
         return self.data.qpos.copy()
 
 
-def observe(q, s, phi: float, d: float, svr: int, svl: int, str_: int, stl: int
+def observe(q, v, s, phi: float, d: float, vr: int, vl: int, str_: int, stl: int
             ) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """What the sensors read from qpos `q` and sensordata `s`: x, y, phi of A, P, the wheel
-    speeds and the motor torques. `phi` is the last heading: the new one is unwrapped against it
-    (controllers and metrics need a continuous phi). Plain scalar code, also compiled as it is
-    by the compiled loop (the same bits)."""
+    """What the sensors read from qpos `q`, qvel `v` and sensordata `s` after a step: x, y, phi
+    of A, P, the wheel speeds (dofs vr, vl) and the motor torques. `phi` is the last heading:
+    the new one is unwrapped against it (controllers and metrics need a continuous phi). Plain
+    scalar code, also compiled as it is by the compiled loop (the same bits)."""
     x, y = q[0], q[1]
     w, qx, qy, qz = q[3], q[4], q[5], q[6]  # the free joint's quaternion
     yaw = atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     phi += (yaw - phi + math.pi) % _TWO_PI - math.pi
-    return (x, y, phi, x + d * cos(phi), y + d * sin(phi), s[svr], s[svl], s[str_], s[stl])
+    return (x, y, phi, x + d * cos(phi), y + d * sin(phi), v[vr], v[vl], s[str_], s[stl])
 
 
 def _yaw(quat: np.ndarray) -> float:
