@@ -4,7 +4,8 @@
     kinematic inversion         -> desired wheel accelerations (P Jacobian, notes §2)
     x IN                        -> reference torque
     inner loop (AFC, Eq. 11)    estimate = IN * measured accel - measured torque (one sample
-                                old), subtracted from the reference torque
+                                old, with the IN of that sample), subtracted from the reference
+                                torque
 
 `pd` has the outer loop only, `afc` the inner loop around the reference's own acceleration
 (no error feedback), `pd-afc` both. docs/paper-mapping.md says why.
@@ -81,8 +82,9 @@ class TrackingController:
         self._estimate_inertia = value.estimate  # bound once, called every step
 
     def reset(self) -> None:
-        # cascade_step's state, in its order: primed, evx_prev, evy_prev, far, fal, er, el.
-        self._st = [0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan]
+        # cascade_step's state, in its order: primed, evx_prev, evy_prev, far, fal, er, el,
+        # and the IN of the last step (inr_prev, inl_prev).
+        self._st = [0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan]
         nan = math.nan
         self.estimate_r = self.estimate_l = nan
         self.inertia_r = self.inertia_l = nan
@@ -116,10 +118,10 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
     row (position, velocity, acceleration of P) and the IN of this step.
 
     g = TrackingController.constants; st = its state, updated in place (the velocity error of
-    the last step, the filtered accelerations, the AFC estimates). Plain scalar code: CPython
-    runs it for any plant, and the compiled loop (wmr_mj/compiled_loop.py) compiles this very
-    function with numba. The operation order is that of the equations as written: both give
-    the same bits.
+    the last step, the filtered accelerations, the AFC estimates, the last step's IN). Plain
+    scalar code: CPython runs it for any plant, and the compiled loop (wmr_mj/compiled_loop.py)
+    compiles this very function with numba. The operation order is that of the equations as
+    written: both give the same bits.
     """
     r, b, d, half_r = g[0], g[1], g[2], g[3]
     kpx, kpy, kdx, kdy, dt, ff, alpha = g[4], g[5], g[6], g[7], g[8], g[9], g[10]
@@ -158,9 +160,16 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
     if afc:
         far = st[3] = st[3] + alpha * (ar - st[3])
         fal = st[4] = st[4] + alpha * (al - st[4])
+        # The measurements are of the step just taken: pair them with the IN in force then, not
+        # this step's (the fuzzy IN jumps at phi = +-pi). Before the first step there is none,
+        # and nothing has been measured yet either.
+        pr, pl = st[7], st[8]
+        if pr != pr:  # NaN
+            pr, pl = inr, inl
+        st[7], st[8] = inr, inl
         # Eq. 11 with the sign of the injected disturbance: estimate = -tau_d*.
-        er = inr * far - tr
-        el = inl * fal - tl
+        er = pr * far - tr
+        el = pl * fal - tl
         st[5], st[6] = er, el
         tau_r -= er
         tau_l -= el

@@ -102,3 +102,33 @@ def test_same_scenario_and_seed_give_identical_metrics():
     assert a["metrics"] == b["metrics"]
     c = _run(**{**over, "seed": 8})
     assert c["metrics"] != a["metrics"]
+
+
+class _SteppedInertia:
+    """An IN that jumps each step, as the fuzzy IN does between 0.14 and 0.34 at phi = +-pi."""
+
+    def __init__(self) -> None:
+        self.k = 0
+
+    def estimate(self, phi: float) -> tuple[float, float]:
+        self.k += 1
+        return (0.14, 0.34) if self.k % 2 else (0.34, 0.14)
+
+
+def test_afc_estimate_pairs_each_measurement_with_the_in_in_force_when_it_was_made():
+    dt = 0.001
+    plant = AnalyticPlant(P, dt=dt)
+    ctrl = make_controller("pd-afc", params=P, inertia=_SteppedInertia(), dt=dt)
+    o = plant.obs
+    ref = [P.d, 0.0, 0.1, 0.0, 0.5, 0.2]  # P accelerating: the torques are not zero
+    prev, unpaired = None, []
+    for _ in range(6):
+        ar, al, tr, tl = o.ar, o.al, o.tr, o.tl  # of the step just taken
+        tau = ctrl.step(o, ref)
+        if prev is not None:
+            assert (ctrl.estimate_r, ctrl.estimate_l) == (prev[0] * ar - tr, prev[1] * al - tl)
+            unpaired.append((ctrl.estimate_r, ctrl.inertia_r * ar - tr))
+        prev = (ctrl.inertia_r, ctrl.inertia_l)
+        plant.step(*tau, 0.0, 0.0)
+    # The IN did jump, and this step's IN would have given another estimate.
+    assert all(e != pytest.approx(u, rel=1e-3) for e, u in unpaired)
