@@ -43,3 +43,66 @@ def test_sensors_and_actuators_are_there():
         assert m.sensor(s).id >= 0
     assert m.nu == 2
     assert m.joint("castor_swivel").type == mujoco.mjtJoint.mjJNT_HINGE
+
+
+def _settled_wheel_contacts(p):
+    """MuJoCo's normal force and friction coefficient of each drive wheel's floor contact,
+    the robot settled at rest (as every run starts)."""
+    from wmr_mj.plants.mujoco_plant import MujocoPlant
+
+    plant = MujocoPlant(p)
+    m, d = plant.model, plant.data
+    for _ in range(500):
+        mujoco.mj_step(m, d)
+    mujoco.mj_forward(m, d)
+    wheels = {m.geom("wheel_right").id, m.geom("wheel_left").id}
+    f = np.zeros(6)
+    out = []
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if {c.geom1, c.geom2} & wheels:
+            mujoco.mj_contactForce(m, d, i, f)
+            out.append((f[0], c.friction[0]))
+    assert len(out) == 2
+    return out
+
+
+@pytest.mark.parametrize("over", [{}, {"m": 50.0, "d": 0.3, "castor_x": 1.2,
+                                       "castor_trail": 0.03, "friction": 1.5}])
+def test_static_wheel_load_and_friction_are_those_of_mujocos_settled_contacts(over):
+    from wmr_mj.model import friction_bound, wheel_floor_friction
+    from wmr_mj.params import static_wheel_load
+
+    p = robot_params(over)
+    model = build_model(p)
+    load = static_wheel_load(p, g=float(-model.opt.gravity[2]))
+    for normal, mu in _settled_wheel_contacts(p):
+        assert normal == pytest.approx(load, rel=1e-4)
+        assert mu == wheel_floor_friction(model)
+    assert friction_bound(p) == pytest.approx(wheel_floor_friction(model) * load * p.r)
+    if not over:
+        # The whole robot's centre of mass (m_c d / m = 0.478 m) over the castor's contact point
+        # (1.49 m): 119.96 N, 12.0 N m, not the 118 N of d over the swivel axis.
+        assert load == pytest.approx(119.96, abs=0.01)
+        assert friction_bound(p) == pytest.approx(12.0, abs=0.01)
+
+
+def test_wheel_floor_friction_follows_mujocos_mixing_rule():
+    from wmr_mj.model import wheel_floor_friction
+
+    # Equal priorities: the larger coefficient, so a wheel coefficient below the floor's 1.0
+    # does not lower the contact's.
+    assert wheel_floor_friction(build_model(robot_params({"friction": 0.4}))) == 1.0
+    assert wheel_floor_friction(build_model(robot_params({"friction": 1.7}))) == 1.7
+    spec = load_spec()
+    apply_params(spec, robot_params({"friction": 0.4}))
+    spec.geom("wheel_right").priority = 1
+    model = spec.compile()
+    assert wheel_floor_friction(model) == pytest.approx(0.4)
+    # MuJoCo agrees: the contact it makes for that wheel has the wheel's coefficient.
+    data = mujoco.MjData(model)
+    for _ in range(100):
+        mujoco.mj_step(model, data)
+    wheel = model.geom("wheel_right").id
+    mus = [c.friction[0] for c in data.contact[:data.ncon] if wheel in (c.geom1, c.geom2)]
+    assert mus == [pytest.approx(0.4)]

@@ -14,7 +14,8 @@ import pytest
 
 from wmr_mj.cli import main
 from wmr_mj.errors import InputError
-from wmr_mj.params import friction_torque_limit, robot_params
+from wmr_mj.model import friction_bound
+from wmr_mj.params import robot_params
 from wmr_mj.sweep import (
     FIXED_COLUMNS,
     Axis,
@@ -218,7 +219,7 @@ def test_friction_limit_study_on_a_tiny_grid(tmp_path, capsys):
     assert status[("1000.0", "mujoco")] == "diverged" and status[("1", "mujoco")] == "ok"
     assert status[("1000.0", "analytic")] == "ok"
     md = (out / "study.md").read_text()
-    bound = friction_torque_limit(robot_params(None))
+    bound = friction_bound(robot_params(None))
     assert f"**{bound:.3g} N m**" in md and "rms_pos > 0.1 m" in md
     line = next(ln for ln in md.splitlines()
                 if ln.startswith("| controller.name=pd-afc, plant=mujoco |"))

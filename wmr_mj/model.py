@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from wmr_mj.params import RobotParams
+from wmr_mj.params import RobotParams, friction_torque_limit
 
 MODEL_DIR = Path(os.environ.get("WMR_MJ_MODELS", Path(__file__).resolve().parents[1] / "models"))
 MODEL_XML = MODEL_DIR / "wmr" / "wmr.xml"
@@ -118,3 +118,23 @@ def _is_under(model: mujoco.MjModel, body: int, root: int) -> bool:
             return True
         body = int(model.body_parentid[body])
     return False
+
+
+def wheel_floor_friction(model: mujoco.MjModel) -> float:
+    """The sliding friction coefficient of the drive wheels' contact with the floor, as MuJoCo
+    mixes the two geoms' coefficients: the higher-priority geom's, else the larger of the two.
+    So it is not always robot.friction (the floor has its own)."""
+    w, f = model.geom("wheel_right").id, model.geom("floor").id
+    pw, pf = int(model.geom_priority[w]), int(model.geom_priority[f])
+    if pw != pf:
+        return float(model.geom_friction[w if pw > pf else f, 0])
+    return float(max(model.geom_friction[w, 0], model.geom_friction[f, 0]))
+
+
+def friction_bound(p: RobotParams) -> float:
+    """mu N r of one drive wheel on MuJoCo's floor, N m: params.friction_torque_limit with the
+    friction coefficient and gravity of the compiled model (tests/test_model.py compares the
+    static load with MuJoCo's settled contact force)."""
+    model = build_model(p)
+    g = float(-model.opt.gravity[2])
+    return friction_torque_limit(p, g=g, mu=wheel_floor_friction(model))

@@ -178,8 +178,21 @@ class ReducedModel:
         return a + c, a - c
 
 
-def friction_torque_limit(p: RobotParams, g: float = 9.81) -> float:
+def static_wheel_load(p: RobotParams, g: float = 9.81) -> float:
+    """Normal force on one drive wheel of the robot at rest on level ground, N.
+
+    The weight m g acts at the whole robot's centre of mass, mc d / m ahead of A (the drive
+    wheels sit on the axle, the rest at d); the floor holds it at the drive wheels' contacts,
+    under A, and at the castor wheel's, under its axle (castor_trail behind the swivel with the
+    castor trailing straight back). Moments about A share it by lever arms.
+    """
+    com_x = p.mc * p.d / p.m
+    castor_contact_x = p.castor_x - p.castor_trail
+    return 0.5 * (1.0 - com_x / castor_contact_x) * p.m * g
+
+
+def friction_torque_limit(p: RobotParams, g: float = 9.81, mu: float | None = None) -> float:
     """Largest wheel torque the floor can take before a drive wheel slips, N m: mu N r with the
-    static load of one drive wheel (the castor carries the rest, by lever arms)."""
-    wheel_share = 1.0 - p.d / p.castor_x
-    return p.friction * 0.5 * wheel_share * p.m * g * p.r
+    static load N of one drive wheel (`static_wheel_load`). `mu` defaults to robot.friction;
+    wmr_mj.model.friction_bound gives the coefficient and gravity MuJoCo's model actually uses."""
+    return (p.friction if mu is None else mu) * static_wheel_load(p, g) * p.r

@@ -8,7 +8,7 @@ friction-limit
     The paper's disturbance [A sin t, A cos t] on the right and left wheel, swept over five decades
     of A for PD, AFC and PD-AFC on both plants. `study.md` gives, per controller and plant, the
     amplitude at which tracking fails (rms_pos > 0.1 m over the run, or divergence), next to the
-    torque one drive wheel can pass to the floor before it slips (params.friction_torque_limit),
+    torque one drive wheel can pass to the floor before it slips (model.friction_bound),
     and the amplitude at which MuJoCo parts from the ideal model. The ideal model has no friction
     limit and no chassis to take the torque's reaction; MuJoCo has both (docs/paper-mapping.md,
     "MuJoCo and the paper's disturbance").
@@ -110,7 +110,8 @@ class _Group:
 
 def _groups(axes: Sequence[Axis], tasks: Sequence[Task], rows: Sequence[dict[str, Any]]
             ) -> list[_Group]:
-    from wmr_mj.params import friction_torque_limit, robot_params
+    from wmr_mj.model import friction_bound
+    from wmr_mj.params import robot_params
 
     others = [a for a in axes if a.key != AMPLITUDE]
     groups = []
@@ -123,7 +124,7 @@ def _groups(axes: Sequence[Axis], tasks: Sequence[Task], rows: Sequence[dict[str
         by_amp: dict[float, list[dict[str, Any]]] = {}
         for _, r in mine:
             by_amp.setdefault(float(r[AMPLITUDE]), []).append(r)
-        bound = friction_torque_limit(robot_params(mine[0][0].scenario["robot"]))
+        bound = friction_bound(robot_params(mine[0][0].scenario["robot"]))
         groups.append(_Group(fixed, by_amp, bound))
     return groups
 
@@ -300,7 +301,8 @@ def friction_limit_report(study: Study, axes: Sequence[Axis], tasks: Sequence[Ta
 
     With `out` (the sweep folder), also the net wheel torque of the MuJoCo runs, read from their
     metrics.json."""
-    from wmr_mj.params import robot_params
+    from wmr_mj.model import build_model, wheel_floor_friction
+    from wmr_mj.params import robot_params, static_wheel_load
 
     if len(rows) != len(tasks):
         raise ValueError("one row per task expected")
@@ -311,7 +313,9 @@ def friction_limit_report(study: Study, axes: Sequence[Axis], tasks: Sequence[Ta
     bound_txt = " / ".join(f"{b:.3g}" for b in bounds)
     amps = sorted({float(r[AMPLITUDE]) for r in rows})
     repeats = max(t.repeat for t in tasks) + 1
-    wheel_share = 1.0 - p.d / p.castor_x
+    model = build_model(p)
+    mu, g = wheel_floor_friction(model), float(-model.opt.gravity[2])
+    load = static_wheel_load(p, g)
     shown = _shown(study, axes)
     fixed = [f"`{a.key} = {a.values[0]}`" for a in axes
              if len(a.values) == 1 and a.key not in shown]
@@ -335,11 +339,13 @@ def friction_limit_report(study: Study, axes: Sequence[Axis], tasks: Sequence[Ta
          "run" + (" (for any of the seeds)" if repeats > 1 else "") + ".",
          "",
          f"**Friction bound**: the torque one drive wheel can pass to the floor before it slips, "
-         f"μ · N · r = {p.friction:g} × ({0.5 * wheel_share:.3g} × {p.m:g} kg × 9.81 m/s²) × "
-         f"{p.r:g} m = **{bound_txt} N m** (`params.friction_torque_limit`: each drive wheel "
-         f"carries half of the share (1 − d/castor_x = {wheel_share:.3g}) of the weight the "
-         "castor leaves). The analytic plant is the paper's no-slip model: it has no such bound, "
-         "and no chassis on which the torque's reaction acts.", "",
+         f"μ · N · r = {mu:g} × {load:.4g} N × {p.r:g} m = **{bound_txt} N m** "
+         "(`model.friction_bound`: μ of MuJoCo's wheel–floor contact; N the static load of one "
+         f"drive wheel, half of m g = {p.m:g} kg × {g:g} m/s² times 1 − x_G / x_c, the whole "
+         "robot's centre of mass x_G = m_c d / m over the castor's contact point x_c = "
+         "castor_x − castor_trail, both ahead of the axle). The analytic plant is the paper's "
+         "no-slip model: it has no such bound, and no chassis on which the torque's reaction "
+         "acts.", "",
          "## Amplitude at which each controller fails", "",
          f"| combination | {study.metric} at the smallest A (m) | holds up to (N m) | "
          "fails from (N m) | fails / friction bound | diverges from (N m) |",
