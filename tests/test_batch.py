@@ -37,3 +37,13 @@ def test_longer_runs_are_scheduled_first():
     longer = paper_matrix(20.0, trajectories=("circle",), controllers=("pd",),
                           disturbances=("none",), plants=("analytic",))[0]
     assert expected_cost(longer) == 2 * by_plant["analytic"]
+
+
+def test_the_paper_matrix_has_the_feasible_disturbance_and_the_old_one_on_request():
+    from wmr_mj.batch import paper_matrix
+
+    runs = paper_matrix(1.0)
+    assert len(runs) == 54
+    assert {sc["disturbance"]["name"] for sc in runs} == {"none", "paper", "feasible"}
+    old = paper_matrix(1.0, disturbances=("none", "paper"))
+    assert len(old) == 36 and old == [sc for sc in runs if sc["disturbance"]["name"] != "feasible"]

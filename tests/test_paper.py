@@ -19,7 +19,7 @@ def test_paper_reduced_matrix_writes_every_file_and_resumes(tmp_path, capsys):
     args = [*ARGS, "--config", str(cfg), "--out", str(out)]
     assert main(args) == 0
     rows = list(csv.DictReader((out / "summary.csv").open()))
-    assert len(rows) == 1 * 2 * 2 * 2
+    assert len(rows) == 1 * 2 * 3 * 2
     assert list(rows[0])[:5] == ["trajectory", "controller", "disturbance", "plant", "status"]
     assert tuple(list(rows[0])[5:5 + len(METRIC_KEYS)]) == METRIC_KEYS
     assert {r["plant"] for r in rows} == {"mujoco", "analytic"}
@@ -30,9 +30,11 @@ def test_paper_reduced_matrix_writes_every_file_and_resumes(tmp_path, capsys):
                             for r in diverged)
     assert all(float(r["diverged_at"]) < 1.0 for r in diverged)
     assert all(r["status"] == "ok" for r in rows if r["disturbance"] == "none")
+    # Half the friction bound: contact physics carries it.
+    assert all(r["status"] == "ok" for r in rows if r["disturbance"] == "feasible")
     report = (out / "report.md").read_text()
     figures = re.findall(r"\]\((figures/[^)]+\.png)\)", report)
-    assert len(figures) == 2
+    assert len(figures) == 3
     for f in figures:
         assert (out / f).stat().st_size > 10_000
     assert (out / "paper.rrd").stat().st_size > 0
@@ -44,7 +46,7 @@ def test_paper_reduced_matrix_writes_every_file_and_resumes(tmp_path, capsys):
     stamp = (out / "circle-pd-none-analytic" / "metrics.json").stat().st_mtime_ns
     capsys.readouterr()
     assert main(args) == 0
-    assert "8 already complete" in capsys.readouterr().err
+    assert "12 already complete" in capsys.readouterr().err
     assert (out / "circle-pd-none-analytic" / "metrics.json").stat().st_mtime_ns == stamp
     doc = json.loads((out / "circle-pd-none-analytic" / "metrics.json").read_text())
     assert doc["scenario"]["duration"] == 1.0

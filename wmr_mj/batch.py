@@ -22,7 +22,7 @@ from wmr_mj.scenario import label, resolve
 
 TRAJECTORIES = ("circle", "leaf", "roundabout")
 CONTROLLERS = ("pd", "afc", "pd-afc")
-DISTURBANCES = ("none", "paper")
+DISTURBANCES = ("none", "paper", "feasible")
 PLANTS = ("mujoco", "analytic")
 QUICK_DURATION = 60.0
 # The contract: the four keys, status, then the metric keys; diverged_at after them.

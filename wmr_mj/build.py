@@ -57,7 +57,7 @@ def build(sc: dict[str, Any]) -> RunParts:
     env = make_environment(sc)
     reference = make_reference(sc["trajectory"], duration)
     ref = reference.tabulate(t)
-    dist = disturbance_table(sc["disturbance"], t)
+    dist = disturbance_table(sc["disturbance"], t, params)
     if sc["plant"] == "mujoco":
         from wmr_mj.plants.mujoco_plant import MujocoPlant
 

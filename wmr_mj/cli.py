@@ -80,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--config", help="scenario TOML (flags override it)")
     r.add_argument("--trajectory", help="circle | leaf | roundabout | PATH.csv")
     r.add_argument("--controller", choices=["pd", "afc", "pd-afc"])
-    r.add_argument("--disturbance", choices=["none", "paper"])
+    r.add_argument("--disturbance", choices=["none", "paper", "feasible"])
     r.add_argument("--plant", choices=["mujoco", "analytic"])
     r.add_argument("--duration", type=_positive_float("--duration"), help="seconds")
     r.add_argument("--dt", type=_positive_float("--dt"), help="control step, seconds")
@@ -111,7 +111,8 @@ def _parser() -> argparse.ArgumentParser:
                     "cores)")
     pp.add_argument("--config", help="scenario TOML applied to every run (e.g. a [robot] table)")
     for flag, values in (("--trajectories", "circle,leaf,roundabout"),
-                         ("--controllers", "pd,afc,pd-afc"), ("--disturbances", "none,paper"),
+                         ("--controllers", "pd,afc,pd-afc"),
+                         ("--disturbances", "none,paper,feasible"),
                          ("--plants", "mujoco,analytic")):
         pp.add_argument(flag, default=values, help=f"a subset of {values}")
 

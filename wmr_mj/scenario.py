@@ -20,6 +20,7 @@ from typing import Any
 import tomli_w
 
 from wmr_mj.disturbances import DISTURBANCE_DEFAULTS
+from wmr_mj.disturbances import MODES as DISTURBANCE_MODES
 from wmr_mj.disturbances import NAMES as DISTURBANCE_NAMES
 from wmr_mj.errors import InputError
 from wmr_mj.sensors import SENSOR_DEFAULTS
@@ -196,8 +197,11 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
     make_inertia(c["inertia"])
     dist = sc["disturbance"]
     _choice(dist["name"], "disturbance.name", DISTURBANCE_NAMES)
+    _choice(dist["mode"], "disturbance.mode", DISTURBANCE_MODES)
     for k in ("amplitude", "frequency", "phase"):
         _number(sc, f"disturbance.{k}")
+    _number(sc, "disturbance.fraction", 0.0, lo_open=False,
+            note=" (of the wheels' friction-torque bound, for the feasible disturbance)")
     for k in SENSOR_DEFAULTS:
         if "std" in k:
             _number(sc, f"sensors.{k}", 0.0, lo_open=False)
