@@ -73,8 +73,8 @@ FRICTION_LIMIT = Study(
     name="friction-limit",
     title="Where each controller stops coping with the disturbance, on each plant",
     # 30 s of the paper's circle at the paper's speed (one lap in 360 s, 0.087 m/s): about five
-    # periods of the 1 rad/s disturbance, long enough for the late slips (measured: PD on MuJoCo
-    # at 10 N m diverges after 4.6 s, PD-AFC at 20 N m after 6.3 s). Four amplitudes a decade
+    # periods of the 1 rad/s disturbance, long enough for the late slips (PD and PD-AFC on MuJoCo
+    # just past their limits diverge after several seconds: docs/sweep.md). Four amplitudes a decade
     # (a factor 1.78), so the limit is located to better than the friction bound's own size.
     # 126 runs, about 11 s on 2 cores, 72 MB (the timeseries.npz of each run, at 100 Hz).
     base={"trajectory.name": "circle", "trajectory.period": 360.0, "duration": 30.0,
@@ -376,10 +376,11 @@ def friction_limit_report(study: Study, axes: Sequence[Axis], tasks: Sequence[Ta
     L += _plant_split(study, axes, groups, shown)
     L += ["", "## Why the plants differ", "",
           "The disturbance enters MuJoCo as a generalized force on each wheel hinge, like a motor "
-          "torque, so the chassis takes its reaction about the axle (pitch and heave the ideal "
-          "model does not have), and a wheel whose torque exceeds what friction passes slips and "
-          "is left with its own inertia Iw: the AFC's IN ≫ 2 Iw then makes its recursion "
-          "diverge (docs/paper-mapping.md, \"MuJoCo and the paper's disturbance\"). On the ideal "
+          "torque, which the wheel's floor contact must pass on. A wheel whose torque exceeds "
+          "what friction passes slips and is left with its own inertia Iw: the AFC's IN ≫ 2 Iw "
+          "then makes its recursion diverge; far beyond the bound MuJoCo's soft contact raises "
+          "the normal force with the friction it passes and throws the chassis off the floor "
+          "(docs/paper-mapping.md, \"MuJoCo and the paper's disturbance\"). On the ideal "
           "model nothing slips; the error grows with A through the AFC's ≈ 1 rad/s bandwidth of "
           "the turning mode (the AFC bandwidth section of the same document).", "",
           f"## {study.metric} per run (m; div@t: diverged at t)", ""]

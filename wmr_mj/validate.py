@@ -27,7 +27,7 @@ def _sine(t: float) -> tuple[float, float]:
     return 0.2 + s, 0.2 - s
 
 
-# Torques well inside the friction limit (about 11.8 N m per wheel with the paper robot).
+# Torques well inside the friction limit (about 12 N m per wheel with the paper robot).
 PROFILES: dict[str, TorqueProfile] = {
     "straight": lambda t: (0.1, 0.1),
     "arc": lambda t: (0.3, 0.1),
