@@ -17,3 +17,16 @@ def positive_int(name: str) -> Callable[[str], int]:
         return v
 
     return parse
+
+
+def positive_float(name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = 0.0
+        if not 0 < v < float("inf"):
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; allowed: a number > 0")
+        return v
+
+    return parse

@@ -39,8 +39,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from wmr_mj.argtypes import positive_int
+from wmr_mj.argtypes import positive_float, positive_int
 from wmr_mj.batch import terminate_pool
+from wmr_mj.dask_cluster import DEFAULT_TIMEOUT, close, connect
 from wmr_mj.errors import InputError
 from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.files import check_out_dir
@@ -342,22 +343,6 @@ def _execute_local(todo: Sequence[Task], out: Path, jobs: int, rerun: bool
     pool.shutdown()
 
 
-def connect(address: str, timeout: float = 10.0) -> Any:
-    """A dask.distributed Client on a running scheduler, or InputError naming the address."""
-    try:
-        from distributed import Client
-    except ImportError:
-        raise InputError("--scheduler", address,
-                         "an address, with dask[distributed] installed (pip install -e '.[dask]')"
-                         ) from None
-    try:
-        return Client(address, timeout=timeout, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as e:
-        raise InputError("--scheduler", address,
-                         f"the address of a running Dask scheduler, e.g. tcp://HOST:8786 ({e})"
-                         ) from None
-
-
 def _worker_info() -> tuple[str, str | None]:
     """On a Dask worker: the wmr_mj version and git commit it would run."""
     from wmr_mj.runner import provenance
@@ -610,6 +595,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local worker processes (default: all cores; ignored with --scheduler)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler, e.g. tcp://10.0.0.1:8786")
+    p.add_argument("--scheduler-timeout", type=positive_float("--scheduler-timeout"),
+                   default=DEFAULT_TIMEOUT, metavar="SECONDS",
+                   help=f"how long to wait for the scheduler to answer, and then for a first "
+                        f"worker, before giving up (default {DEFAULT_TIMEOUT:g})")
     p.add_argument("--repeats", type=positive_int("--repeats"), default=1,
                    help="runs per combination, seeds = base seed + 0..K-1 (default 1)")
     p.add_argument("--study", choices=sorted(STUDIES),
@@ -638,13 +627,13 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(out)
     tasks = plan_grid(axes, args.config, study.base if study else None, args.repeats)
     n_comb = len(tasks) // args.repeats
-    client = connect(args.scheduler) if args.scheduler else None
+    client = connect(args.scheduler, args.scheduler_timeout) if args.scheduler else None
     if client is not None:
         try:
             for w in check_workers(client, args.scheduler):
                 print(f"wmr-mj sweep: warning: {w}", file=sys.stderr)
         except BaseException:
-            client.close()
+            close(client)
             raise
     jobs = args.jobs or default_jobs()
     where = f"Dask scheduler {args.scheduler}" if client else f"{jobs} local worker(s)"
@@ -657,7 +646,7 @@ def run(args: argparse.Namespace) -> int:
                          report=BatchProgress(sys.stderr), stats=stats)
     finally:
         if client is not None:
-            client.close()
+            close(client)
     wall = time.perf_counter() - t0
     write_csv(out / "sweep.csv", axes, rows)
     plot_sweep(out / "sweep.png", axes, rows, metric)

@@ -1,0 +1,114 @@
+"""Reaching a Dask scheduler for `wmr-mj sweep --scheduler ADDRESS`, within a bounded time.
+
+`Client(address, timeout=T)` bounds only the TCP connect: a listener that accepts and never
+answers, or a service that is not Dask, can keep the Dask handshake waiting for minutes, and a
+Client that failed half-way prints a traceback when it is collected at exit. So before any Client
+exists, one bounded exchange (the handshake and the scheduler's `identity`) checks that a Dask
+scheduler answers at the address; then the Client is made and a first worker awaited, all within
+one bound (`--scheduler-timeout`). Every failure is an InputError naming the address.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from typing import Any
+
+from wmr_mj.errors import InputError
+
+DEFAULT_TIMEOUT = 10.0
+_ALLOWED = "the address of a running Dask scheduler, e.g. tcp://HOST:8786"
+
+
+def _refuse(address: str, why: str) -> InputError:
+    return InputError("--scheduler", address, f"{_ALLOWED} ({why})")
+
+
+async def _identity(address: str, timeout: float) -> Any:
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    try:
+        await comm.write({"op": "identity", "reply": True})
+        return await comm.read()
+    finally:
+        comm.abort()
+
+
+def _os_reason(e: OSError) -> str:
+    """Dask's connect error and the OS's reason at the root of its chain (`Connection refused`)."""
+    root: BaseException = e
+    for _ in range(20):
+        nxt = root.__cause__ or root.__context__
+        if nxt is None:
+            break
+        root = nxt
+    why = getattr(root, "strerror", None)
+    return f"{e}: {why}" if root is not e and why else str(e)
+
+
+def probe(address: str, timeout: float = DEFAULT_TIMEOUT) -> dict[str, Any]:
+    """The scheduler's identity (`type`, `n_workers`, ...), or InputError within `timeout` s."""
+    try:
+        # A little beyond connect's own timeout, so that a refused connection says so.
+        info = asyncio.run(asyncio.wait_for(_identity(address, timeout), timeout + 0.5))
+    except TimeoutError:
+        raise _refuse(address, f"nothing answered as Dask within {timeout:g} s") from None
+    except OSError as e:
+        raise _refuse(address, _os_reason(e)) from None
+    except Exception as e:  # bad scheme or address, a garbled reply (MemoryError from a length)
+        raise _refuse(address, f"{type(e).__name__}: {e}") from None
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        kind = info.get("type") if isinstance(info, dict) else type(info).__name__
+        raise _refuse(address, f"it answered as a Dask {kind}, not a scheduler")
+    return info
+
+
+def close(client: Any, timeout: float = 2.0) -> None:
+    """Close a Client without waiting long or raising (the cluster may be gone)."""
+    with contextlib.suppress(Exception):
+        client.close(timeout=timeout)
+    # A close that timed out leaves the client "closing", and its __del__ would try again at exit
+    # (and print a traceback): it holds nothing worth waiting for any more.
+    if getattr(client, "status", "closed") != "closed":
+        client.status = "closed"
+        with contextlib.suppress(Exception):
+            client._loop_runner.stop()
+
+
+def _await_worker(address: str, info: dict[str, Any], deadline: float, timeout: float
+                  ) -> None:
+    """Ask the scheduler again until it has a worker; InputError at the deadline."""
+    while int(info.get("n_workers") or 0) == 0:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise _refuse(address, f"the scheduler has no worker; none joined within "
+                                   f"{timeout:g} s")
+        time.sleep(min(0.25, left))
+        info = probe(address, max(deadline - time.monotonic(), 0.5))
+
+
+def connect(address: str, timeout: float = DEFAULT_TIMEOUT) -> Any:
+    """A dask.distributed Client on a scheduler that answers and has a worker, or InputError.
+
+    Waits up to `timeout` s in all for the scheduler's answer and a first worker: with no worker
+    the runs would wait for ever.
+    """
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError("--scheduler", address,
+                         "an address, with dask[distributed] installed (pip install -e '.[dask]')"
+                         ) from None
+    deadline = time.monotonic() + timeout
+    _await_worker(address, probe(address, timeout), deadline, timeout)
+    # Made in two steps so that a Client whose start fails is still ours to close now. Its
+    # timeout is also how long it tries to reconnect to a scheduler that drops out mid-sweep.
+    client = Client.__new__(Client)
+    try:
+        client.__init__(address, timeout=timeout, set_as_default=False)
+    except Exception as e:
+        close(client)
+        raise _refuse(address, f"{type(e).__name__}: {e}") from None
+    return client
