@@ -9,7 +9,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import itertools
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -18,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from wmr_mj.metrics import METRIC_KEYS
+from wmr_mj.pool import spawn_pool
 from wmr_mj.scenario import label, resolve
 
 TRAJECTORIES = ("circle", "leaf", "roundabout")
@@ -112,9 +112,7 @@ def run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int,
             if report:
                 report(done, len(scenarios), label(sc), rows[i])
     else:
-        # spawn: a clean interpreter per worker (MuJoCo and rerun hold threads and GL state)
-        ctx = mp.get_context("spawn")
-        pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+        pool = spawn_pool(jobs)
         try:
             # Longest first (LPT): a long run submitted last would leave the other workers idle
             # at the end, which costs more with every core.

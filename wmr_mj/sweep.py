@@ -27,7 +27,6 @@ import io
 import itertools
 import json
 import math
-import multiprocessing as mp
 import re
 import sys
 import tempfile
@@ -45,6 +44,7 @@ from wmr_mj.dask_cluster import DEFAULT_TIMEOUT, close, connect
 from wmr_mj.errors import InputError
 from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.files import check_out_dir
+from wmr_mj.pool import spawn_pool
 
 DEFAULT_OUT = Path("recordings") / "sweep"
 DEFAULT_METRIC = "rms_pos"
@@ -325,9 +325,7 @@ def _execute_local(todo: Sequence[Task], out: Path, jobs: int, rerun: bool
                 doc = _error_doc(e)
             yield t, doc
         return
-    # spawn: a clean interpreter per worker (MuJoCo and rerun hold threads and GL state)
-    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)),
-                                  mp_context=mp.get_context("spawn"))
+    pool = spawn_pool(min(jobs, len(todo)))
     try:
         futures = {pool.submit(_run_local, t.scenario, str(out / t.name), rerun): t
                    for t in todo}
