@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import sys
 from pathlib import Path
@@ -16,14 +15,14 @@ from typing import Any
 
 from wmr_mj.argtypes import positive_int
 from wmr_mj.errors import InputError
+from wmr_mj.gl import prepare_environment, require_offscreen_rendering
 from wmr_mj.outputs.files import check_out_dir
 
 DEFAULT_OUT = Path("recordings")
 
-# Offscreen rendering (run --video) on a machine with no display: EGL, through Mesa on a CPU.
-# Read by mujoco when it is first imported, so it is set before any command runs.
-if not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")
+# MUJOCO_GL is read by mujoco when it is first imported, so it is settled before any command
+# runs: egl where there is no display, and a value mujoco would refuse set aside.
+prepare_environment()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -168,6 +167,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
     check_out_dir(out)
     if a.video and sc["plant"] != "mujoco":
         raise InputError("--video", True, "only with --plant mujoco")
+    if a.video:
+        require_offscreen_rendering()  # before the run, not after it
     res = run_scenario(sc, out, rerun=a.rerun, video=a.video)
     m = res["metrics"]
     status = res["status"]

@@ -27,9 +27,9 @@ Choices (measured on a 2-core CPU machine, Mesa llvmpipe through EGL):
 - Cost at 640x480 (300 frames, no shadows): update_scene + render alone 16 ms a frame, the whole
   call without encoding 17 ms, with H.264 encoding (ultrafast) 22 ms; with shadows 52 ms alone.
 
-MUJOCO_GL must be chosen before mujoco is first imported; this module defaults it to egl when
-there is no display, which only takes effect if it is imported before anything else imports
-mujoco (tests/conftest.py sets it for the tests).
+MUJOCO_GL must be chosen before mujoco is first imported; this module settles it as the command
+line does (wmr_mj.gl: egl when there is no display), which only takes effect if it is imported
+before anything else imports mujoco (tests/conftest.py sets it for the tests).
 """
 
 from __future__ import annotations
@@ -42,8 +42,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-if not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")
+from wmr_mj.gl import prepare_environment
+
+prepare_environment()
 
 import mujoco  # noqa: E402 (MUJOCO_GL is read when mujoco is imported)
 import numpy as np  # noqa: E402
