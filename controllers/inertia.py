@@ -30,9 +30,12 @@ or {"kind": "constant", "value": [inr, inl]}, with an optional "scale".
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
+import shutil
+import sys
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -251,30 +254,64 @@ def _disk_cache_path(cfg: FuzzyInertiaConfig) -> Path | None:
 
 def _load_table(path: Path | None, cfg: FuzzyInertiaConfig
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """The stored table of `cfg`, or None: not stored yet, or damaged (then said, and removed)."""
     if path is None:
         return None
     try:
-        with np.load(path) as z:
+        with np.load(path, allow_pickle=False) as z:
             nodes, inr, inl, err = z["nodes"], z["inr"], z["inl"], float(z["err"])
-    except (OSError, KeyError, ValueError):
-        return None  # absent, or unreadable: compute it
-    if not all(a.shape == (cfg.table_points,) for a in (nodes, inr, inl)):
+    except FileNotFoundError:
+        return None  # not built yet
+    except Exception as e:  # truncated, empty, garbage, unreadable: anything but a table
+        first = str(e).split(". ")[0][:120]  # not numpy's advice on loading pickles
+        _discard_damaged(path, f"{type(e).__name__}: {first}")
+        return None
+    arrays = (nodes, inr, inl)
+    if not (all(a.shape == (cfg.table_points,) and a.dtype == np.float64 for a in arrays)
+            and all(np.isfinite(a).all() for a in arrays) and math.isfinite(err) and err >= 0
+            and (np.diff(nodes) > 0).all()):
+        _discard_damaged(path, "it does not hold a finite table of the configured size")
         return None
     return nodes, inr, inl, err
+
+
+def _discard_damaged(path: Path, why: str) -> None:
+    """Remove a damaged table (it is then rebuilt) and say so in one line on stderr.
+
+    Moved aside first: of processes that find the same damaged file at once (the workers of a
+    batch), only the one whose rename succeeds removes it and says so; all rebuild the table.
+    """
+    aside = path.with_name(f".{path.name}.{os.getpid()}.damaged")
+    try:
+        os.rename(path, aside)
+    except OSError:
+        return  # another process moved it first, or the cache is read-only
+    if aside.is_dir():
+        shutil.rmtree(aside, ignore_errors=True)
+    else:
+        with contextlib.suppress(OSError):
+            aside.unlink()
+    print(f"wmr-mj: the cached inertia table {path} was damaged ({why}); rebuilding it",
+          file=sys.stderr, flush=True)
 
 
 def _save_table(path: Path | None, nodes: np.ndarray, inr: np.ndarray, inl: np.ndarray,
                 err: float) -> None:
     if path is None:
         return
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         with open(tmp, "wb") as f:
             np.savez(f, nodes=nodes, inr=inr, inl=inl, err=np.float64(err))
+            f.flush()
+            os.fsync(f.fileno())  # on disk before the rename: a crash leaves no empty table
         os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
     except OSError:
         pass  # a read-only home only costs the next process the computation
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
 
 
 def _compile(cfg: FuzzyInertiaConfig, field: str) -> tuple[np.ndarray, np.ndarray, np.ndarray,
