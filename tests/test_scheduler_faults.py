@@ -139,3 +139,11 @@ def test_a_worker_address_is_not_a_scheduler():
         worker = next(iter(c.workers.values()))
         with pytest.raises(InputError, match="answered as a Dask Worker, not a scheduler"):
             probe(worker.address, 5)
+
+
+def test_a_failed_run_is_one_line_whatever_its_message():
+    # Dask's message for runs lost with their scheduler spans two lines.
+    from wmr_mj.sweep import _error_doc
+
+    doc = _error_doc(RuntimeError("cancelled: scheduler-connection-lost.\nClient lost it."))
+    assert doc["reason"] == "RuntimeError: cancelled: scheduler-connection-lost. Client lost it."

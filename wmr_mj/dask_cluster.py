@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import time
 from typing import Any
 
@@ -67,8 +68,14 @@ def probe(address: str, timeout: float = DEFAULT_TIMEOUT) -> dict[str, Any]:
 
 def close(client: Any, timeout: float = 2.0) -> None:
     """Close a Client without waiting long or raising (the cluster may be gone)."""
-    with contextlib.suppress(Exception):
-        client.close(timeout=timeout)
+    # Closing cancels the reconnection to a scheduler that went away, which Dask logs as an
+    # error with its traceback; the sweep has already said what failed, row by row.
+    logging.disable(logging.ERROR)
+    try:
+        with contextlib.suppress(Exception):
+            client.close(timeout=timeout)
+    finally:
+        logging.disable(logging.NOTSET)
     # A close that timed out leaves the client "closing", and its __del__ would try again at exit
     # (and print a traceback): it holds nothing worth waiting for any more.
     if getattr(client, "status", "closed") != "closed":

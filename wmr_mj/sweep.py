@@ -301,8 +301,9 @@ def _store_files(run_dir: Path, files: dict[str, bytes]) -> dict[str, Any]:
 
 
 def _error_doc(exc: BaseException) -> dict[str, Any]:
+    text = " ".join(str(exc).split())  # one line on stderr, whatever the message holds
     return {"status": "error", "diverged_at": None, "metrics": {},
-            "reason": f"{type(exc).__name__}: {exc}"}
+            "reason": f"{type(exc).__name__}: {text}"}
 
 
 def row_of(task: Task, doc: dict[str, Any]) -> dict[str, Any]:
