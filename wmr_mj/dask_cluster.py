@@ -76,12 +76,6 @@ def close(client: Any, timeout: float = 2.0) -> None:
             client.close(timeout=timeout)
     finally:
         logging.disable(logging.NOTSET)
-    # A close that timed out leaves the client "closing", and its __del__ would try again at exit
-    # (and print a traceback): it holds nothing worth waiting for any more.
-    if getattr(client, "status", "closed") != "closed":
-        client.status = "closed"
-        with contextlib.suppress(Exception):
-            client._loop_runner.stop()
 
 
 def _await_worker(address: str, info: dict[str, Any], deadline: float, timeout: float
