@@ -25,6 +25,12 @@ class Controller(Protocol):
     estimate_l: float
     inertia_r: float
     inertia_l: float
+    # Optional (read with getattr; the built-in cascade has them): `estimate_lag`, 1 (the
+    # default) where the estimate is of the step before, 0 where it is of this step; and
+    # `needs_response`, True for a controller that solves against the plant's acceleration
+    # response each step (the algebraic AFC loop): the loop then sets its `response` to the
+    # plant's, calls plant.respond before step, and `resolve()` after a plant.refine that
+    # re-linearised (wmr_mj/loop.py).
 
     def reset(self) -> None: ...
 

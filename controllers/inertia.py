@@ -13,6 +13,8 @@ This module holds:
   interpolation (`table_lookup`, plain scalar code that the compiled loop compiles as it is;
   it is asked once per control step, 360,000 times a run).
 - `ConstantInertia`: a fixed IN with the same interface (the AFC scheme without fuzzy logic).
+- `ModelInertia`: IN = the robot's reduced inertia matrix Mbar (2x2, from its nominal
+  parameters) times `scale`: a matrix IN, its off-diagonal given as `coupling`.
 - `make_inertia` / `INERTIA_DEFAULTS`: building an estimator from a scenario table, with every bad
   value reported as `InputError` under its dotted field name.
 
@@ -25,7 +27,8 @@ Scenario table, kind "fuzzy" (every key optional, defaults in INERTIA_DEFAULTS):
 `mf` names only the sets it changes; every set left out is the default evenly spaced triangle.
 Shapes: ["trimf", [a, b, c]] (a <= b <= c), ["trapmf", [a, b, c, d]] (a <= b <= c <= d),
 ["gaussmf", [mean, sigma]] (sigma > 0). Kind "constant": {"kind": "constant", "value": 0.24}
-or {"kind": "constant", "value": [inr, inl]}, with an optional "scale".
+or {"kind": "constant", "value": [inr, inl]}, with an optional "scale". Kind "model":
+{"kind": "model", "scale": 1.0} (scale < 2 for the sampled AFC loop to converge).
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from wmr_mj.errors import InputError
+from wmr_mj.params import ReducedModel, RobotParams
 
 SET_NAMES: tuple[str, ...] = ("VS", "S", "M", "L", "VL")
 MF_KINDS: dict[str, int] = {"trimf": 3, "trapmf": 4, "gaussmf": 2}  # kind -> number of params
@@ -511,6 +515,29 @@ class ConstantInertia:
         return {"kind": "constant", "scale": self._scale, "value": [self.inr, self.inl]}
 
 
+class ModelInertia(ConstantInertia):
+    """IN = scale x Mbar, the robot's reduced inertia matrix from its nominal parameters
+    (wmr_mj.params.ReducedModel): the diagonal per wheel as `estimate` gives it, the
+    off-diagonal as `coupling`. With scale = 1 the sampled AFC recursion sees IN Mbar^-1 = 1 in
+    both modes (straight and turning) instead of a diagonal IN's ~1.3 and ~0.001; `scale` is a
+    deliberate mismatch, and IN Mbar^-1 = scale, stable for 0 < scale < 2."""
+
+    def __init__(self, params: RobotParams, scale: float = 1.0, *, field: str = FIELD) -> None:
+        (a, c), _ = ReducedModel(params).M
+        super().__init__(a, a, scale, field=field)
+        self.coupling = float(c) * self.scale
+
+    @property
+    def matrix(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """IN as the 2x2 matrix, kg m^2."""
+        (r, lft), x = self._value, self.coupling
+        return ((r, x), (x, lft))
+
+    def spec(self) -> dict[str, Any]:
+        """The scenario table that rebuilds this estimator (for the same robot)."""
+        return {"kind": "model", "scale": self._scale}
+
+
 # The default scenario table. "mf": {} means every set is the default evenly spaced triangle, laid
 # out on whatever ranges the scenario gives (FuzzyInertia.spec() writes the shapes out).
 INERTIA_DEFAULTS: dict[str, Any] = {
@@ -526,6 +553,7 @@ INERTIA_DEFAULTS: dict[str, Any] = {
 _KEYS: dict[str, frozenset[str]] = {
     "fuzzy": frozenset(INERTIA_DEFAULTS),
     "constant": frozenset({"kind", "scale", "value"}),
+    "model": frozenset({"kind", "scale"}),
 }
 
 
@@ -542,9 +570,11 @@ def switch_kind(table: Mapping[str, Any], kind: str) -> dict[str, Any]:
     return base
 
 
-def make_inertia(spec: Mapping[str, Any], field: str = FIELD) -> FuzzyInertia | ConstantInertia:
+def make_inertia(spec: Mapping[str, Any], field: str = FIELD, params: RobotParams | None = None
+                 ) -> FuzzyInertia | ConstantInertia:
     """An estimator from a scenario table (see the module docstring); keys left out take
-    INERTIA_DEFAULTS. Bad input raises InputError named `field`.<key>."""
+    INERTIA_DEFAULTS. Bad input raises InputError named `field`.<key>. Kind "model" is built
+    from `params`, the robot's (the paper preset if None)."""
     if not isinstance(spec, Mapping):
         raise InputError(field, spec, "a table with a 'kind' key")
     kind = spec.get("kind", INERTIA_DEFAULTS["kind"])
@@ -555,6 +585,8 @@ def make_inertia(spec: Mapping[str, Any], field: str = FIELD) -> FuzzyInertia | 
             raise InputError(f"{field}.{key}", spec[key],
                              f"keys for kind {kind!r}: " + ", ".join(sorted(_KEYS[kind])))
     scale = spec.get("scale", INERTIA_DEFAULTS["scale"])
+    if kind == "model":
+        return ModelInertia(RobotParams() if params is None else params, scale, field=field)
     if kind == "constant":
         if "value" not in spec:
             raise InputError(f"{field}.value", None, "a finite inertia > 0 kg·m², or a pair")

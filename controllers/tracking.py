@@ -2,10 +2,21 @@
 
     outer loop (PD, Eqs. 7-9)   desired acceleration of P from the reference and the errors
     kinematic inversion         -> desired wheel accelerations (P Jacobian, notes §2)
-    x IN                        -> reference torque
-    inner loop (AFC, Eq. 11)    estimate = IN * measured accel - measured torque (one sample
-                                old, with the IN of that sample), subtracted from the reference
-                                torque
+    x IN                        -> reference torque (IN per wheel, or a 2x2 matrix)
+    inner loop (AFC, Eq. 11)    estimate = IN * measured accel - measured torque, subtracted
+                                from the reference torque
+
+The inner loop is closed one of two ways (`afc_loop`):
+
+- "sampled": the measurement is the step just taken's, one sample old, paired with the IN of
+  that sample (optionally extrapolated one step, `afc_predict = "linear"`). Causal; converges
+  only where the eigenvalues of IN Mbar^-1 lie in (0, 2) ((0, 4/3) with the prediction):
+  `afc_stability`.
+- "algebraic": the delay-free loop of a block diagram with no delay in it, closed within the
+  step: the torque is solved so that the AFC law holds at the instant of the measurement it
+  uses. The plant answers its wheel accelerations' affine response to the torques at this
+  instant (the loop hands it over as `response`); that response contains the disturbance about
+  to act, so this reading is non-causal (docs/paper-mapping.md).
 
 `pd` has the outer loop only, `afc` the inner loop around the reference's own acceleration
 (no error feedback), `pd-afc` both. docs/paper-mapping.md says why.
@@ -23,10 +34,17 @@ from math import cos, sin
 
 from controllers.base import register
 from wmr_mj.errors import InputError
-from wmr_mj.params import RobotParams
+from wmr_mj.params import ReducedModel, RobotParams
 from wmr_mj.plants.base import Observation
 
 FORMS = ("velocity", "position")
+AFC_LOOPS = ("sampled", "algebraic")
+AFC_PREDICTS = ("none", "linear")
+# Where the eigenvalues of IN Mbar^-1 must lie for the sampled AFC recursion to converge: per
+# eigenvalue g it is tau_k = tau_ref + (1 - g) tau_k-1 - g D, stable for 0 < g < 2; with the
+# linear prediction its characteristic polynomial is z^2 + 2 h z - h (h = g - 1), stable by
+# Jury's test for 0 < g < 4/3.
+STABLE_UPPER = {"none": 2.0, "linear": 4.0 / 3.0}
 
 
 @dataclass(frozen=True)
@@ -43,19 +61,40 @@ class TrackingController:
     def __init__(self, params: RobotParams, inertia, dt: float, *, feedback: bool = True,
                  afc: bool = True, form: str = "velocity", gains: Gains | None = None,
                  feedforward: bool = True, accel_filter_hz: float = 0.0,
+                 afc_loop: str = "sampled", afc_predict: str = "none",
                  name: str = "pd-afc") -> None:
         if form not in FORMS:
             raise InputError("controller.form", form, f"one of {list(FORMS)}")
+        if afc_loop not in AFC_LOOPS:
+            raise InputError("controller.afc_loop", afc_loop, f"one of {list(AFC_LOOPS)}")
+        if afc_predict not in AFC_PREDICTS:
+            raise InputError("controller.afc_predict", afc_predict,
+                             f"one of {list(AFC_PREDICTS)}")
         if params.d <= 0:
             raise InputError("robot.d", params.d, "> 0 for tracking: P must lie ahead of the "
                              "axle, or the P Jacobian is singular")
         if accel_filter_hz < 0:
             raise InputError("controller.accel_filter_hz", accel_filter_hz, ">= 0 (0 = off)")
+        if afc and afc_loop == "algebraic":
+            if accel_filter_hz:
+                raise InputError("controller.accel_filter_hz", accel_filter_hz,
+                                 "0 with controller.afc_loop = 'algebraic' (a filter has no "
+                                 "direct feedthrough: it would break the algebraic loop)")
+            if afc_predict != "none":
+                raise InputError("controller.afc_predict", afc_predict,
+                                 "'none' with controller.afc_loop = 'algebraic' (its estimate "
+                                 "is of the same instant: there is nothing to predict)")
         self.name = name
         self.params = params
-        self.inertia = inertia
         self.dt = float(dt)
         self.feedback, self.afc, self.form = feedback, afc, form
+        self.afc_loop, self.afc_predict = afc_loop, afc_predict
+        # The algebraic loop asks the plant for its acceleration response each step (the loop
+        # wires `response` to the plant's, see wmr_mj/loop.py); its estimate is of the step it
+        # is made at, as the predicted one is, where the sampled one's is of the step before.
+        self.needs_response = afc and afc_loop == "algebraic"
+        self.estimate_lag = 0 if afc and (self.needs_response or afc_predict == "linear") else 1
+        self.response: Sequence[float] | None = None
         self.gains = gains or Gains()
         self.ff = 1.0 if feedforward else 0.0
         # First-order low-pass on the measured acceleration, discretised exactly.
@@ -68,24 +107,31 @@ class TrackingController:
         self._kpx, self._kpy = float(self.gains.kp[0]), float(self.gains.kp[1])
         self._kdx, self._kdy = float(self.gains.kd[0]), float(self.gains.kd[1])
         self._velocity = form == "velocity"
-        self._g = self.constants
+        self.inertia = inertia  # sets the constants too
         self.reset()
 
     @property
     def inertia(self):
-        """The IN estimator (FuzzyInertia, ConstantInertia or any InertiaEstimator)."""
+        """The IN estimator (FuzzyInertia, ConstantInertia, ModelInertia or any
+        InertiaEstimator). One with a `coupling` (kg m^2) is a symmetric matrix
+        [[INR, coupling], [coupling, INL]]."""
         return self._inertia
 
     @inertia.setter
     def inertia(self, value) -> None:
         self._inertia = value
         self._estimate_inertia = value.estimate  # bound once, called every step
+        self._inx = float(getattr(value, "coupling", 0.0))
+        self._g = self.constants
 
     def reset(self) -> None:
         # cascade_step's state, in its order: primed, evx_prev, evy_prev, far, fal, er, el,
-        # and the IN of the last step (inr_prev, inl_prev).
-        self._st = [0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan]
+        # the IN of the last step (inr_prev, inl_prev); the prediction's: the last unpredicted
+        # estimate (r, l) and whether there is one; the algebraic loop's target: wheel
+        # accelerations (r, l) and reference torques (r, l).
         nan = math.nan
+        self._st = [0.0, 0.0, 0.0, 0.0, 0.0, nan, nan, nan, nan, 0.0, 0.0, 0.0, nan, nan, nan,
+                    nan]
         self.estimate_r = self.estimate_l = nan
         self.inertia_r = self.inertia_l = nan
 
@@ -93,7 +139,8 @@ class TrackingController:
     def constants(self) -> tuple:
         """cascade_step's constants, in its order (the compiled loop passes them as they are)."""
         return (self._r, self._b, self._d, self._half_r, self._kpx, self._kpy, self._kdx,
-                self._kdy, self.dt, self.ff, self._alpha, self.feedback, self._velocity, self.afc)
+                self._kdy, self.dt, self.ff, self._alpha, self.feedback, self._velocity, self.afc,
+                self.needs_response, self.afc_predict == "linear", self._inx)
 
     @property
     def state(self) -> list[float]:
@@ -107,8 +154,61 @@ class TrackingController:
         st = self._st
         tau = cascade_step(self._g, st, phi, o.wr, o.wl, o.px, o.py, o.ar, o.al, o.tr, o.tl,
                            ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], inr, inl)
+        if self.needs_response:
+            tau = algebraic_solve(st, self.response)
         self.estimate_r, self.estimate_l = st[5], st[6]
         return tau
+
+    def resolve(self) -> tuple[float, float]:
+        """The algebraic loop's torques solved again, for this step's target, against a
+        response the plant has just re-linearised (wmr_mj/loop.py)."""
+        st = self._st
+        tau = algebraic_solve(st, self.response)
+        self.estimate_r, self.estimate_l = st[5], st[6]
+        return tau
+
+    def afc_stability(self, response: Sequence[float] | None = None,
+                      source: str = "Mbar^-1, the nominal reduced model's") -> str | None:
+        """None where the AFC loop has no stability condition or meets it; otherwise a line
+        saying which eigenvalues of IN A leave the bound the sampled recursion needs, over the
+        headings IN is given at. A: the wheel accelerations' response to the held torques,
+        (A11, A12, A21, A22), as the plant measures them (`response`, described by `source`), or
+        Mbar^-1 of the robot's nominal parameters."""
+        if not self.afc or self.needs_response:
+            return None  # no AFC, or the algebraic loop: converged within the step, any IN > 0
+        if response is None:
+            (a, c), _ = ReducedModel(self.params).M
+            det = a * a - c * c
+            response = (a / det, -c / det, -c / det, a / det)
+        lo, hi = in_eigenvalue_range(response, self._inertia, self._inx)
+        upper = STABLE_UPPER[self.afc_predict]
+        if 0.0 < lo and hi < upper:
+            return None
+        return (f"controller.inertia: the eigenvalues of IN A span [{lo:.4g}, {hi:.4g}] (A = "
+                f"{source} wheel acceleration response to torque), outside (0, {upper:.4g}), "
+                f"where the sampled AFC recursion (afc_predict = {self.afc_predict!r}) "
+                "converges")
+
+
+def in_eigenvalue_range(response: Sequence[float], inertia, coupling: float = 0.0
+                        ) -> tuple[float, float]:
+    """The least and greatest eigenvalue (real part) of IN A over the headings IN is given at
+    (the estimator's table nodes, or 1025 headings over one turn), IN = [[INR, coupling],
+    [coupling, INL]], A = [[A11, A12], [A21, A22]] from `response`. Real where IN and A are
+    symmetric positive definite (IN A is then similar to A^1/2 IN A^1/2)."""
+    a11, a12, a21, a22 = response[0], response[1], response[2], response[3]
+    headings = getattr(inertia, "table_phi", None)
+    if headings is None:
+        headings = [-math.pi + 2.0 * math.pi * k / 1024 for k in range(1025)]
+    lo, hi = math.inf, -math.inf
+    for phi in list(headings):
+        inr, inl = inertia.estimate(float(phi))
+        g11, g12 = inr * a11 + coupling * a21, inr * a12 + coupling * a22
+        g21, g22 = coupling * a11 + inl * a21, coupling * a12 + inl * a22
+        half_tr, det = 0.5 * (g11 + g22), g11 * g22 - g12 * g21
+        root = math.sqrt(max(half_tr * half_tr - det, 0.0))
+        lo, hi = min(lo, half_tr - root), max(hi, half_tr + root)
+    return lo, hi
 
 
 def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, ar: float,
@@ -118,14 +218,16 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
     row (position, velocity, acceleration of P) and the IN of this step.
 
     g = TrackingController.constants; st = its state, updated in place (the velocity error of
-    the last step, the filtered accelerations, the AFC estimates, the last step's IN). Plain
-    scalar code: CPython runs it for any plant, and the compiled loop (wmr_mj/compiled_loop.py)
-    compiles this very function with numba. The operation order is that of the equations as
-    written: both give the same bits.
+    the last step, the filtered accelerations, the AFC estimates, the last step's IN). With the
+    algebraic AFC loop it returns the reference torque and leaves the target to
+    `algebraic_solve`. Plain scalar code: CPython runs it for any plant, and the compiled loop
+    (wmr_mj/compiled_loop.py) compiles this very function with numba. The operation order is
+    that of the equations as written: both give the same bits.
     """
     r, b, d, half_r = g[0], g[1], g[2], g[3]
     kpx, kpy, kdx, kdy, dt, ff, alpha = g[4], g[5], g[6], g[7], g[8], g[9], g[10]
     feedback, velocity, afc = g[11], g[12], g[13]
+    algebraic, predict, inx = g[14], g[15], g[16]
     c, s = cos(phi), sin(phi)
     v = half_r * (wr + wl)
     w = half_r * (wr - wl) / b
@@ -156,7 +258,15 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
     wdot = (c * by - s * bx) / d
     acc_r = (vdot + b * wdot) / r
     acc_l = (vdot - b * wdot) / r
-    tau_r, tau_l = inr * acc_r, inl * acc_l
+    if inx == 0.0:
+        tau_r, tau_l = inr * acc_r, inl * acc_l
+    else:  # a matrix IN
+        tau_r = inr * acc_r + inx * acc_l
+        tau_l = inx * acc_r + inl * acc_l
+    if afc and algebraic:
+        # Solved by algebraic_solve, against the plant's response at this instant.
+        st[12], st[13], st[14], st[15] = acc_r, acc_l, tau_r, tau_l
+        return tau_r, tau_l
     if afc:
         far = st[3] = st[3] + alpha * (ar - st[3])
         fal = st[4] = st[4] + alpha * (al - st[4])
@@ -168,11 +278,41 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
             pr, pl = inr, inl
         st[7], st[8] = inr, inl
         # Eq. 11 with the sign of the injected disturbance: estimate = -tau_d*.
-        er = pr * far - tr
-        el = pl * fal - tl
+        if inx == 0.0:
+            er = pr * far - tr
+            el = pl * fal - tl
+        else:  # the coupling of a matrix IN is constant
+            er = pr * far + inx * fal - tr
+            el = inx * far + pl * fal - tl
+        if predict:
+            # One step ahead, D_k = 2 D_k-1 - D_k-2, from the second estimate on. The first
+            # (step 0, from the observation of a plant at rest) says no disturbance acted before
+            # the run: a disturbance that starts with a step is then over-corrected once, which
+            # takes back the kick of the step it acted alone (docs/paper-mapping.md).
+            nr, nl = er, el
+            if st[11] != 0.0:
+                nr, nl = 2.0 * er - st[9], 2.0 * el - st[10]
+            st[9], st[10], st[11] = er, el, 1.0
+            er, el = nr, nl
         st[5], st[6] = er, el
         tau_r -= er
         tau_l -= el
+    return tau_r, tau_l
+
+
+def algebraic_solve(st, resp) -> tuple[float, float]:
+    """The algebraic AFC loop's torques: the AFC law tau = tau_ref - (IN a(tau) - tau) at the
+    instant of the response, which for a nonsingular IN holds exactly where a(tau) = acc, the
+    wheel accelerations the outer loop asks. resp: the plant's response there, (a_r, a_l) =
+    A (tau - tau0) + a0 as (A11, A12, A21, A22, a0_r, a0_l, tau0_r, tau0_l) (plants/base.py);
+    st: the controller's state, holding cascade_step's target. Solves A (tau - tau0) = acc - a0
+    and stores the estimate the law makes there, IN a - tau = tau_ref - tau. Plain scalar code,
+    compiled as it is by the compiled loop."""
+    ur, ul = st[12] - resp[4], st[13] - resp[5]
+    det = resp[0] * resp[3] - resp[1] * resp[2]
+    tau_r = resp[6] + (resp[3] * ur - resp[1] * ul) / det
+    tau_l = resp[7] + (resp[0] * ul - resp[2] * ur) / det
+    st[5], st[6] = st[14] - tau_r, st[15] - tau_l
     return tau_r, tau_l
 
 

@@ -6,6 +6,7 @@ The one place that knows both the plants and the controllers; nothing below it i
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,6 +50,20 @@ def initial_state(ref_row: np.ndarray, p: RobotParams) -> tuple[float, float, fl
     return x, y, phi, (v + p.b * w) / p.r, (v - p.b * w) / p.r
 
 
+def _warn_afc_stability(controller: Any, plant: Any) -> None:
+    """Say, in one line on stderr, where the controller's AFC loop is built outside its
+    stability bound, against the plant's own wheel acceleration response where it has one: the
+    run goes ahead (a study of the bound needs such runs) and its divergence is reported as any
+    other."""
+    check = getattr(controller, "afc_stability", None)
+    if check is None:
+        return
+    measure = getattr(plant, "response_matrix", None)
+    why = (check(measure(), f"the {plant.name} plant's") if measure is not None else check())
+    if why is not None:
+        print(f"wmr-mj: warning: {why}", file=sys.stderr)
+
+
 def build(sc: dict[str, Any]) -> RunParts:
     params = robot_params(sc["robot"])
     dt, duration = float(sc["dt"]), float(sc["duration"])
@@ -68,9 +83,11 @@ def build(sc: dict[str, Any]) -> RunParts:
         plant = AnalyticPlant(params, dt=dt)
     c = sc["controller"]
     controller = make_controller(
-        c["name"], params=params, inertia=make_inertia(c["inertia"]), dt=dt, form=c["form"],
-        gains=Gains(tuple(c["kp"]), tuple(c["kd"])), feedforward=c["feedforward"],
-        accel_filter_hz=c["accel_filter_hz"])
+        c["name"], params=params, inertia=make_inertia(c["inertia"], params=params), dt=dt,
+        form=c["form"], gains=Gains(tuple(c["kp"]), tuple(c["kd"])),
+        feedforward=c["feedforward"], accel_filter_hz=c["accel_filter_hz"],
+        afc_loop=c["afc_loop"], afc_predict=c["afc_predict"])
     plant.reset(*initial_state(ref[0], params))
+    _warn_afc_stability(controller, plant)
     sensors = Sensors(sc["sensors"], n, sc["seed"])
     return RunParts(sc, params, plant, controller, reference, t, ref, dist, sensors, env, n)

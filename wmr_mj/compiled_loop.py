@@ -1,11 +1,12 @@
 """Which runs take the compiled loop, and the glue between it and the plant and controller
 objects.
 
-For the built-in cascade (`TrackingController` with the fuzzy or a constant IN) on the built-in
-plants, run_loop hands chunks of steps to a compiled kernel (wmr_mj/kernels.py) instead of
-stepping in Python. While a run is in a kernel its state lives in arrays here (the observation
-as `OBS`, the controller's state, the contact counters); `sync` puts it back on the objects, so
-that after run_loop they read as the Python loop leaves them.
+For the built-in cascade (`TrackingController` with the fuzzy, a constant or the model IN,
+either AFC loop) on the built-in plants, run_loop hands chunks of steps to a compiled kernel
+(wmr_mj/kernels.py) instead of stepping in Python. While a run is in a kernel its state lives
+in arrays here (the observation as `OBS`, the controller's state, the acceleration response,
+the contact counters); `sync` puts it back on the objects, so that after run_loop they read as
+the Python loop leaves them.
 
 Any other controller, plant, sensor model or IN estimator (a user's), kernels that cannot load
 (numba missing, say), or WMR_MJ_NO_COMPILE=1: `compile_loop` gives None and the Python loop
@@ -26,8 +27,9 @@ import numpy as np
 # The observation as an array, in Observation.__slots__ order.
 OBS = ("t", "x", "y", "phi", "px", "py", "wr", "wl", "ar", "al", "tr", "tl")
 # What a kernel returns: it ran to the chunk's end, the plant's health check failed (the caller
-# asks the plant why), or the tracking error passed divergence.max_error.
-DONE, UNHEALTHY, TOO_FAR = 0, 1, 2
+# asks the plant why), the tracking error passed divergence.max_error, or the algebraic AFC
+# loop found no torques.
+DONE, UNHEALTHY, TOO_FAR, UNSOLVED = 0, 1, 2, 3
 # Slots of the integer array `pos`, which outlives an exception raised inside a kernel.
 K, LAST_GOOD, IN_CONTACT, EVENTS, CONTACT_STEPS = range(5)
 
@@ -70,11 +72,14 @@ class CompiledSteps:
         self.st = np.array(controller.state, dtype=float)
         self.pos = np.zeros(5, dtype=np.int64)
         self.pos[LAST_GOOD] = -1
+        # The plant's acceleration response, which the algebraic AFC loop fills and reads.
+        self.resp = np.array(plant.response, dtype=float)
         noise = sensors.noise
         common = (self.ob, controller.constants, self.st, controller.inertia.table,
                   np.ascontiguousarray(ref, dtype=float), np.ascontiguousarray(dist, dtype=float),
                   np.zeros((0, 4)) if noise is None else noise, bool(sensors.active),
-                  float(sensors.ba), float(sensors.bt), buf, float(max_error), self.pos)
+                  float(sensors.ba), float(sensors.bt), buf, float(max_error), self.pos,
+                  self.resp)
         if isinstance(plant, MujocoPlant):
             self.pos[IN_CONTACT] = int(plant._in_contact)
             self.pos[EVENTS] = plant._contact_events
@@ -89,7 +94,7 @@ class CompiledSteps:
     def __call__(self, k0: int, k1: int) -> str | None:
         """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k
         (as wmr_mj/loop.py's Python steps)."""
-        from wmr_mj.loop import too_far
+        from wmr_mj.loop import too_far, unsolved
 
         code = self._fn(k0, k1, *self._args)
         if code == UNHEALTHY:
@@ -97,6 +102,8 @@ class CompiledSteps:
             return self.plant.health() or "non-finite state"
         if code == TOO_FAR:
             return too_far(self._max_error)
+        if code == UNSOLVED:
+            return unsolved()
         return None
 
     @property
@@ -126,6 +133,7 @@ class CompiledSteps:
         if not np.isnan(row[12]):
             c.inertia_r, c.inertia_l = float(row[12]), float(row[13])
         p = self.plant
+        p.response[:] = self.resp.tolist()
         if isinstance(p, MujocoPlant):
             o.t = p.data.time
             p._in_contact = bool(self.pos[IN_CONTACT])
@@ -136,7 +144,7 @@ class CompiledSteps:
 def compile_loop(plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
                  buf: np.ndarray, max_error: float) -> CompiledSteps | None:
     """The compiled steps for this run, or None where the Python loop must run it."""
-    from controllers.inertia import ConstantInertia, FuzzyInertia
+    from controllers.inertia import ConstantInertia, FuzzyInertia, ModelInertia
     from controllers.tracking import TrackingController
     from wmr_mj.plants.analytic import AnalyticPlant
     from wmr_mj.plants.mujoco_plant import MujocoPlant
@@ -147,7 +155,7 @@ def compile_loop(plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
     # Exact types: a subclass may override a step the compiled chunk would bypass.
     if type(controller) is not TrackingController or type(sensors) is not Sensors:
         return None
-    if type(controller.inertia) not in (FuzzyInertia, ConstantInertia):
+    if type(controller.inertia) not in (FuzzyInertia, ConstantInertia, ModelInertia):
         return None
     if type(plant) is AnalyticPlant:
         if not plant.compiled:

@@ -3,11 +3,13 @@
 Python.
 
 Nothing here is a second copy of the physics or the control. A kernel calls the very functions
-the Python loop calls (`table_lookup`, `cascade_step`, `observe`, `ode3_step`), compiled as they
-are, and MuJoCo's own `mj_step` through its C entry point on the same MjModel and MjData. What a
-kernel adds is the glue the Python loop does with attributes, in the same order: that of
-`_PythonSteps` in wmr_mj/loop.py. Change one, change the other (tests/test_compiled_loop.py
-compares them to the bit).
+the Python loop calls (`table_lookup`, `cascade_step`, `algebraic_solve`, `observe`,
+`ode3_step`, `acceleration_response`, `linear_response`, `response_holds`), compiled as they are,
+and MuJoCo's own `mj_step` (or `mj_step1`, `mj_forwardSkip`, `mj_step2` for the algebraic AFC
+loop) through its C entry points on the same MjModel and MjData. What a kernel adds is the glue
+the Python loop and the plants do with attributes, in the same order: that of `_PythonSteps` in
+wmr_mj/loop.py and of MujocoPlant.respond / refine. Change one, change the other
+(tests/test_compiled_loop.py compares them to the bit).
 
 Importing this module imports numba and compiles nothing; the first call compiles, or loads
 numba's cache beside this file.
@@ -23,7 +25,7 @@ import mujoco
 import numba
 
 from controllers.inertia import table_lookup
-from controllers.tracking import cascade_step
+from controllers.tracking import algebraic_solve, cascade_step
 from wmr_mj.compiled_loop import (
     CONTACT_STEPS,
     DONE,
@@ -32,11 +34,18 @@ from wmr_mj.compiled_loop import (
     LAST_GOOD,
     TOO_FAR,
     UNHEALTHY,
+    UNSOLVED,
     K,
 )
-from wmr_mj.loop import CHECK_EVERY
-from wmr_mj.plants.analytic import compiled_ode3_step
-from wmr_mj.plants.mujoco_plant import observe
+from wmr_mj.loop import ALGEBRAIC_SOLVES, CHECK_EVERY
+from wmr_mj.plants.analytic import acceleration_response, compiled_ode3_step
+from wmr_mj.plants.mujoco_plant import (
+    PERTURBATION,
+    STAGE_VEL,
+    linear_response,
+    observe,
+    response_holds,
+)
 
 
 def _mujoco_library() -> Path:
@@ -56,23 +65,39 @@ llvm.load_library_permanently(str(_mujoco_library()))
 # mj_step(const mjModel* m, mjData* d), the pointers passed as integers (MjModel._address).
 _mj_step = numba.types.ExternalFunction(
     "mj_step", numba.types.void(numba.types.intp, numba.types.intp))
+# The algebraic AFC loop's step: mj_step1, the acceleration stage again (mj_forwardSkip(m, d,
+# int skipstage, int skipsensor)), mj_step2.
+_mj_step1 = numba.types.ExternalFunction(
+    "mj_step1", numba.types.void(numba.types.intp, numba.types.intp))
+_mj_step2 = numba.types.ExternalFunction(
+    "mj_step2", numba.types.void(numba.types.intp, numba.types.intp))
+_mj_forward_skip = numba.types.ExternalFunction(
+    "mj_forwardSkip", numba.types.void(numba.types.intp, numba.types.intp, numba.types.intc,
+                                       numba.types.intc))
 
 _jit = numba.njit(cache=True)
 _lookup = _jit(table_lookup)
 _cascade = _jit(cascade_step)
+_algebraic_solve = _jit(algebraic_solve)
 _observe = _jit(observe)
 _ode3 = compiled_ode3_step()
+_analytic_response = _jit(acceleration_response)
+_linear_response = _jit(linear_response)
+_response_holds = _jit(response_holds)
 
 
 @_jit
-def _control(k, ob, g, st, tab, ref, dist, buf):
+def _control(k, ob, g, st, tab, ref, dist, buf, resp):
     """The controller's half of step k: IN, torques and the log row. Returns the motor and the
-    disturbance torques for the plant."""
+    disturbance torques for the plant. resp: the plant's acceleration response (the algebraic
+    AFC loop's)."""
     phi = ob[3]
     inr, inl = _lookup(phi, tab[0], tab[1], tab[2], tab[3], tab[4], tab[5])
     rk = ref[k]
     tau_r, tau_l = _cascade(g, st, phi, ob[6], ob[7], ob[4], ob[5], ob[8], ob[9], ob[10],
                             ob[11], rk[0], rk[1], rk[2], rk[3], rk[4], rk[5], inr, inl)
+    if g[14]:
+        tau_r, tau_l = _algebraic_solve(st, resp)
     dr, dl = dist[k, 0], dist[k, 1]
     row = buf[k]
     # LOG_COLUMNS, then the estimate made at this step (wmr_mj/loop.py).
@@ -98,24 +123,85 @@ def _sense(k, ob, noise, noisy, ba, bt):
 
 
 @_jit
+def _mujoco_respond(ma, da, ctrl, qfrc, qacc, ix, dr, dl, resp):
+    """MujocoPlant.respond."""
+    qfrc[ix[2]] = dr
+    qfrc[ix[3]] = dl
+    _mj_step1(ma, da)
+    tr, tl = ctrl[ix[0]], ctrl[ix[1]]
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a0r, a0l = qacc[ix[2]], qacc[ix[3]]
+    ctrl[ix[0]] = tr + PERTURBATION
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a1r, a1l = qacc[ix[2]], qacc[ix[3]]
+    ctrl[ix[0]] = tr
+    ctrl[ix[1]] = tl + PERTURBATION
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a2r, a2l = qacc[ix[2]], qacc[ix[3]]
+    ctrl[ix[1]] = tl
+    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6], resp[7]) = _linear_response(
+        tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, PERTURBATION, PERTURBATION)
+
+
+@_jit
+def _mujoco_refine(ma, da, ctrl, qacc, ix, tr, tl, resp):
+    """MujocoPlant.refine."""
+    ctrl[ix[0]] = tr
+    ctrl[ix[1]] = tl
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a0r, a0l = qacc[ix[2]], qacc[ix[3]]
+    if _response_holds(resp, tr, tl, a0r, a0l):
+        return True
+    hr = PERTURBATION if tr >= resp[6] else -PERTURBATION
+    hl = PERTURBATION if tl >= resp[7] else -PERTURBATION
+    ctrl[ix[0]] = tr + hr
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a1r, a1l = qacc[ix[2]], qacc[ix[3]]
+    ctrl[ix[0]] = tr
+    ctrl[ix[1]] = tl + hl
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a2r, a2l = qacc[ix[2]], qacc[ix[3]]
+    ctrl[ix[1]] = tl
+    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6], resp[7]) = _linear_response(
+        tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+    return False
+
+
+@_jit
 def _too_far(rk, ob, max_error):
     return not (abs(rk[0] - ob[4]) <= max_error and abs(rk[1] - ob[5]) <= max_error)
 
 
 @_jit
 def mujoco_chunk(k0, k1, ma, da, dt, qpos, qvel, qacc, sens, ctrl, qfrc, warn, bad, ix, d, ob,
-                 g, st, tab, ref, dist, noise, noisy, ba, bt, buf, max_error, pos):
-    """Steps k0..k1-1 on MuJoCo (MujocoPlant.step). ix: actuator r, l; wheel dof r, l;
-    sensordata of torque r, l, touch_all, touch_floor; 1 with an environment.
-    warn is a live view of MuJoCo's warning counters, bad the ones that end a run."""
+                 g, st, tab, ref, dist, noise, noisy, ba, bt, buf, max_error, pos, resp):
+    """Steps k0..k1-1 on MuJoCo (MujocoPlant.step, or respond and step_responded for the
+    algebraic AFC loop, g[14]). ix: actuator r, l; wheel dof r, l; sensordata of torque r, l,
+    touch_all, touch_floor; 1 with an environment. warn is a live view of MuJoCo's warning
+    counters, bad the ones that end a run."""
+    algebraic = g[14]
     for k in range(k0, k1):
         pos[K] = k
-        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf)
+        if algebraic:
+            _mujoco_respond(ma, da, ctrl, qfrc, qacc, ix, dist[k, 0], dist[k, 1], resp)
+        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf, resp)
+        if algebraic:  # the loop's Newton iterations (wmr_mj/loop.py)
+            solves = 1
+            while not _mujoco_refine(ma, da, ctrl, qacc, ix, tau_r, tau_l, resp):
+                if solves == ALGEBRAIC_SOLVES:
+                    return UNSOLVED
+                tau_r, tau_l = _algebraic_solve(st, resp)
+                solves += 1
+            row = buf[k]
+            row[8], row[9], row[14], row[15] = tau_r, tau_l, st[5], st[6]
         ctrl[ix[0]] = tau_r
         ctrl[ix[1]] = tau_l
         qfrc[ix[2]] = dr
         qfrc[ix[3]] = dl
-        _mj_step(ma, da)
+        if algebraic:
+            _mj_step2(ma, da)
+        else:
+            _mj_step(ma, da)
         ob[8] = qacc[ix[2]]
         ob[9] = qacc[ix[3]]
         # MuJoCo's clock is time += timestep; a reset on a bad acceleration is caught below and
@@ -147,12 +233,16 @@ def mujoco_chunk(k0, k1, ma, da, dt, qpos, qvel, qacc, sens, ctrl, qfrc, warn, b
 
 @_jit
 def analytic_chunk(k0, k1, s, kc, dt, limit, ob, g, st, tab, ref, dist, noise, noisy, ba, bt,
-                   buf, max_error, pos):
-    """Steps k0..k1-1 on the analytic plant (AnalyticPlant.step); s its state, kc its
-    constants."""
+                   buf, max_error, pos, resp):
+    """Steps k0..k1-1 on the analytic plant (AnalyticPlant.step, after respond for the
+    algebraic AFC loop, g[14]); s its state, kc its constants."""
+    algebraic = g[14]
     for k in range(k0, k1):
         pos[K] = k
-        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf)
+        if algebraic:
+            (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6],
+             resp[7]) = _analytic_response(s, kc, dist[k, 0], dist[k, 1])
+        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf, resp)
         (ob[1], ob[2], ob[3], ob[6], ob[7], ob[8], ob[9], ob[4], ob[5]) = _ode3(
             s, kc, tau_r + dr, tau_l + dl)
         ob[0] += dt

@@ -27,6 +27,9 @@ _PACK = struct.Struct(f"={_ROW}d")
 _ROW_BYTES = _PACK.size
 _CHUNK = 4096
 CHECK_EVERY = 10  # steps between health checks (NaN, MuJoCo warnings, error bound)
+# Solves of the algebraic AFC loop within one step at most (Newton iterations on a plant whose
+# response is affine only piecewise, MuJoCo's); past them the run ends, unsolved.
+ALGEBRAIC_SOLVES = 8
 
 
 @dataclass
@@ -59,6 +62,12 @@ class _PythonSteps:
         plant, controller, sensors = self.plant, self.controller, self.sensors
         o = plant.obs
         step_plant, step_ctrl, health = plant.step, controller.step, plant.health
+        # The algebraic AFC loop: the plant's response at the instant, solved against (again
+        # where the plant has a `refine` and its response did not hold), then the step it began.
+        respond = refine = None
+        if algebraic(controller):
+            respond, step_plant = plant.respond, plant.step_responded
+            refine, resolve = getattr(plant, "refine", None), controller.resolve
         noisy = sensors.active
         ba, bt = (sensors.ba, sensors.bt) if noisy else (0.0, 0.0)
         max_error = self.max_error
@@ -70,7 +79,16 @@ class _PythonSteps:
         k = k0
         try:
             for k, rk, (dr, dl), nz in zip(range(k0, k1), refs, dists, noise, strict=True):
+                if respond is not None:
+                    respond(dr, dl)
                 tr, tl = step_ctrl(o, rk)
+                if refine is not None:
+                    solves = 1
+                    while not refine(tr, tl):
+                        if solves == ALGEBRAIC_SOLVES:
+                            return unsolved()
+                        tr, tl = resolve()
+                        solves += 1
                 pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
                      tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
                      controller.estimate_r, controller.estimate_l)
@@ -99,6 +117,32 @@ class _PythonSteps:
             self.k = k
 
 
+def algebraic(controller) -> bool:
+    """Whether the controller closes its AFC loop algebraically (it reads the plant's
+    acceleration response: controllers/tracking.py)."""
+    return bool(getattr(controller, "needs_response", False))
+
+
+def wire_response(plant, controller) -> None:
+    """Hand the plant's acceleration response to a controller that needs one; refuse a plant
+    that has none."""
+    if not algebraic(controller):
+        return
+    if not all(hasattr(plant, a) for a in ("response", "respond", "step_responded")):
+        from wmr_mj.errors import InputError
+
+        raise InputError("controller.afc_loop", "algebraic",
+                         f"'sampled' on plant {getattr(plant, 'name', type(plant).__name__)!r}"
+                         ", which gives no acceleration response")
+    controller.response = plant.response
+
+
+def unsolved() -> str:
+    """The reason of a run whose algebraic AFC loop found no torques within the step."""
+    return (f"the algebraic AFC loop did not converge in {ALGEBRAIC_SOLVES} Newton iterations "
+            "(the wheels' response to their torques changes at each: a contact slips)")
+
+
 def too_far(max_error: float) -> str:
     """The reason of a run stopped by divergence.max_error."""
     return f"tracking error beyond divergence.max_error={max_error:g} m"
@@ -113,8 +157,10 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     (a video's snapshots); `progress(k, n)` after each chunk. `compiled=False` keeps the run in
     Python even where the compiled loop applies (wmr_mj/compiled_loop.py; same bits)."""
     # One row per step: LOG_COLUMNS, then the estimate the controller made at that step (of the
-    # step before), shifted into `est` at the end. Rows never reached stay NaN.
+    # step before, or of that step: estimate_lag), aligned in `est` at the end. Rows never
+    # reached stay NaN.
     buf = np.full((n, _ROW), np.nan)
+    wire_response(plant, controller)
     fast = None
     t0 = time.perf_counter()
     if compiled:
@@ -158,11 +204,13 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     n_steps = k + 1 if status == "ok" else k
     log = buf[:, :_NCOL]
     est = np.full((n, 2), np.nan)
-    # Row k holds the estimate made at step k, which is of the disturbance of step k - 1.
-    est[:-1] = buf[1:, _NCOL:]
+    # Row k holds the estimate made at step k, which is of the disturbance of step k - lag: one
+    # step before in the sampled loop, the same step where it is predicted or algebraic.
+    lag = int(getattr(controller, "estimate_lag", 1))
+    est[:n - lag] = buf[lag:, _NCOL:]
     if status == "diverged":
         # Rows since the last passed check may hold a state already gone bad (or MuJoCo's reset).
         log[last_good + 1:] = np.nan
-        est[last_good:] = np.nan
+        est[last_good + 1 - lag:] = np.nan
     return LoopResult(log, est, n_steps, status, diverged_at, reason, fast is not None,
                       compile_s)

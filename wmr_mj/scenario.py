@@ -39,6 +39,10 @@ def _controller_defaults() -> dict[str, Any]:
         "kd": [0.005, 0.005, 0.005],
         "feedforward": True,
         "accel_filter_hz": 0.0,
+        # How the AFC inner loop is closed (controllers/tracking.py): "sampled" or "algebraic";
+        # "linear" extrapolates the sampled loop's estimate one step.
+        "afc_loop": "sampled",
+        "afc_predict": "none",
         "inertia": copy.deepcopy(INERTIA_DEFAULTS),
     }
 
@@ -194,7 +198,8 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
     if not isinstance(c["feedforward"], bool):
         raise InputError("controller.feedforward", c["feedforward"], "true or false")
     _number(sc, "controller.accel_filter_hz", 0.0, lo_open=False)
-    make_inertia(c["inertia"])
+    _check_afc_loop(sc)
+    make_inertia(c["inertia"], params=robot_params(sc["robot"]))
     dist = sc["disturbance"]
     _choice(dist["name"], "disturbance.name", DISTURBANCE_NAMES)
     _choice(dist["mode"], "disturbance.mode", DISTURBANCE_MODES)
@@ -219,6 +224,33 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
 
     timing_of(traj)  # period and speed: numbers >= 0, not both set (the rest is built later)
     return sc
+
+
+def _check_afc_loop(sc: dict[str, Any]) -> None:
+    """The AFC loop's options, and what the algebraic loop cannot take: it reads the plant's
+    acceleration response at the instant, not the sensors, so their noise and bias would not
+    enter it (refused rather than silently left out)."""
+    from controllers.tracking import AFC_LOOPS, AFC_PREDICTS
+
+    c = sc["controller"]
+    _choice(c["afc_loop"], "controller.afc_loop", AFC_LOOPS)
+    _choice(c["afc_predict"], "controller.afc_predict", AFC_PREDICTS)
+    if c["afc_loop"] != "algebraic" or c["name"] == "pd":
+        return
+    # As TrackingController refuses them, here too: a sweep refuses before any run.
+    if c["accel_filter_hz"]:
+        raise InputError("controller.accel_filter_hz", c["accel_filter_hz"],
+                         "0 with controller.afc_loop = 'algebraic' (a filter has no direct "
+                         "feedthrough: it would break the algebraic loop)")
+    if c["afc_predict"] != "none":
+        raise InputError("controller.afc_predict", c["afc_predict"],
+                         "'none' with controller.afc_loop = 'algebraic' (its estimate is of the "
+                         "same instant: there is nothing to predict)")
+    for k in SENSOR_DEFAULTS:
+        v = sc["sensors"][k]
+        if v != 0:
+            raise InputError(f"sensors.{k}", v, "0 with controller.afc_loop = 'algebraic' (it "
+                             "reads the plant's acceleration response, not the sensors)")
 
 
 def to_toml(sc: dict[str, Any]) -> str:

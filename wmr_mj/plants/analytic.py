@@ -18,7 +18,7 @@ from math import cos, isinf, sin
 from typing import Any
 
 from wmr_mj.params import ReducedModel, RobotParams
-from wmr_mj.plants.base import Observation
+from wmr_mj.plants.base import RESPONSE_SIZE, Observation
 from wmr_mj.plants.ode3 import A21, A32, B1, B2, B3
 
 # Beyond this the numbers mean nothing physically, and float overflow is near.
@@ -78,6 +78,19 @@ def ode3_step(s: MutableSequence[float], k: Sequence[float], fr: float, fl: floa
             x + d * cos(phi), y + d * sin(phi))
 
 
+def acceleration_response(s: Sequence[float], k: Sequence[float], dist_r: float, dist_l: float
+                          ) -> tuple[float, float, float, float, float, float, float, float]:
+    """The wheel accelerations' response to the motor torques at state s with this
+    disturbance: Mbar^-1 (tau + dist - Vbar eta), affine in tau, as (A11, A12, A21, A22, a0_r,
+    a0_l, tau0_r, tau0_l) about tau0 = 0 (plants/base.py). Exactly ode3_step's first stage:
+    the acceleration at the start of the step."""
+    r2b, cor, m11, m12 = k[2], k[3], k[4], k[5]
+    wr, wl = s[5], s[6]
+    c = cor * (r2b * (wr - wl))
+    gr, gl = dist_r - c * wl, dist_l + c * wr
+    return m11, m12, m12, m11, m11 * gr + m12 * gl, m12 * gr + m11 * gl, 0.0, 0.0
+
+
 _COMPILED: list[Callable[..., Any] | None] = []
 
 
@@ -118,6 +131,7 @@ class AnalyticPlant:
         self.compiled = kernel is not None
         self._step = kernel if kernel is not None else ode3_step
         self.obs = Observation()
+        self.response = [math.nan] * RESPONSE_SIZE
         self.reset(0.0, 0.0, 0.0)
 
     def reset(self, x: float, y: float, phi: float, wr: float = 0.0, wl: float = 0.0) -> None:
@@ -142,6 +156,18 @@ class AnalyticPlant:
             self._s, self._k, tau_r + dist_r, tau_l + dist_l)
         o.t += self.dt
         o.tr, o.tl = tau_r, tau_l  # an ideal torque sensor: the motor torque, not the disturbance
+
+    def respond(self, dist_r: float, dist_l: float) -> None:
+        """The acceleration response at the current state (plants/base.py)."""
+        self.response[:] = acceleration_response(self._s, self._k, dist_r, dist_l)
+
+    # The reduced model is affine in tau: respond leaves nothing half done.
+    step_responded = step
+
+    def response_matrix(self) -> tuple[float, float, float, float]:
+        """A of the acceleration response, (A11, A12, A21, A22): Mbar^-1 at any state."""
+        k = self._k
+        return k[4], k[5], k[5], k[4]
 
     @property
     def state(self) -> tuple[float, ...]:

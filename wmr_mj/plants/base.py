@@ -62,6 +62,18 @@ class Plant(Protocol):
         ...
 
 
+# A plant that can close the algebraic AFC loop also offers (the built-in ones do):
+#
+#   response: list of 8 floats, filled in place by respond(): the wheel accelerations
+#       (a_r, a_l) = A (tau - tau0) + a0 that torques tau would give at this instant, as
+#       (A11, A12, A21, A22, a0_r, a0_l, tau0_r, tau0_l);
+#   respond(dist_r, dist_l): compute it at the current state with this step's disturbance;
+#   step_responded(tau_r, tau_l, dist_r, dist_l): the step that completes one begun by respond.
+#
+# The loop hands `response` to the controller: the disturbance reaches it only through there.
+RESPONSE_SIZE = 8
+
+
 def wrap_angle(a: float) -> float:
     """Wrap to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

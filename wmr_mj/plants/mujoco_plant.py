@@ -22,7 +22,7 @@ import numpy as np
 
 from wmr_mj.model import build_model
 from wmr_mj.params import RobotParams
-from wmr_mj.plants.base import Observation
+from wmr_mj.plants.base import RESPONSE_SIZE, Observation
 
 # Warnings that mean the integration is no longer trustworthy.
 _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
@@ -30,6 +30,15 @@ _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQ
 _SETTLE_S = 0.5
 _TWO_PI = 2.0 * math.pi
 _mj_step = mujoco.mj_step  # a module global, not an attribute lookup on mujoco every step
+_mj_step1, _mj_step2, _mj_forward_skip = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_forwardSkip
+# The acceleration response (respond): MuJoCo's acceleration stage (actuation, smooth
+# dynamics, the constraint solver) evaluated again on the state mj_step1 computed, sensors
+# skipped, at unit torque perturbations.
+STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+PERTURBATION = 1.0  # N m
+# The response holds at solved torques where it predicts their wheel accelerations to this
+# (rad/s^2, plus a relative part): while no contact changes state it does to rounding.
+RESPONSE_ATOL, RESPONSE_RTOL = 1e-6, 1e-9
 
 # MuJoCo prints its warnings and appends them to MUJOCO_LOG.TXT in the working directory. A run
 # reports them itself (status "diverged" with the reason), so they are kept here instead.
@@ -80,6 +89,7 @@ class MujocoPlant:
         self._contact_events = 0
         self.contact_steps = 0
         self.obs = Observation()
+        self.response = [math.nan] * RESPONSE_SIZE
         self._rest_qpos = self._settle()
         self.reset(0.0, 0.0, 0.0)
 
@@ -145,6 +155,92 @@ class MujocoPlant:
         qfrc[self._vr] = dist_r
         qfrc[self._vl] = dist_l
         _mj_step(self.model, self.data)
+        self._after_step()
+
+    def respond(self, dist_r: float, dist_l: float) -> None:
+        """The wheel accelerations' response to the wheel torques at this instant (plants/
+        base.py), from MuJoCo's own forward dynamics: mj_step1 (position and velocity stages,
+        with this step's disturbance applied), then the acceleration stage three times, at the
+        torques of the last step and at a unit more on each wheel. Exact where that response is
+        affine, that is, while no contact changes state between those torques and the solved
+        ones (docs/paper-mapping.md measures it). step_responded completes the step."""
+        m, d = self.model, self.data
+        ctrl, qfrc, qacc = self._ctrl, self._qfrc, self._qacc
+        ar, al, vr, vl = self._ar, self._al, self._vr, self._vl
+        qfrc[vr] = dist_r
+        qfrc[vl] = dist_l
+        _mj_step1(m, d)
+        tr, tl = ctrl.item(ar), ctrl.item(al)
+        _mj_forward_skip(m, d, STAGE_VEL, 1)
+        a0r, a0l = qacc.item(vr), qacc.item(vl)
+        ctrl[ar] = tr + PERTURBATION
+        _mj_forward_skip(m, d, STAGE_VEL, 1)
+        a1r, a1l = qacc.item(vr), qacc.item(vl)
+        ctrl[ar] = tr
+        ctrl[al] = tl + PERTURBATION
+        _mj_forward_skip(m, d, STAGE_VEL, 1)
+        a2r, a2l = qacc.item(vr), qacc.item(vl)
+        ctrl[al] = tl
+        self.response[:] = linear_response(tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, PERTURBATION,
+                                           PERTURBATION)
+
+    def refine(self, tau_r: float, tau_l: float) -> bool:
+        """Whether the response predicts the wheel accelerations of these (solved) torques: the
+        acceleration stage once more, at them. If it does not (a contact changed state between
+        the linearisation and them), re-linearise there, perturbing toward where the solve
+        moved (so that a kink on the way is crossed), and say False: the algebraic loop is then
+        solved again, a Newton iteration."""
+        m, d = self.model, self.data
+        ctrl, qacc = self._ctrl, self._qacc
+        ar, al, vr, vl = self._ar, self._al, self._vr, self._vl
+        ctrl[ar] = tau_r
+        ctrl[al] = tau_l
+        _mj_forward_skip(m, d, STAGE_VEL, 1)
+        a0r, a0l = qacc.item(vr), qacc.item(vl)
+        resp = self.response
+        if response_holds(resp, tau_r, tau_l, a0r, a0l):
+            return True
+        hr = PERTURBATION if tau_r >= resp[6] else -PERTURBATION
+        hl = PERTURBATION if tau_l >= resp[7] else -PERTURBATION
+        ctrl[ar] = tau_r + hr
+        _mj_forward_skip(m, d, STAGE_VEL, 1)
+        a1r, a1l = qacc.item(vr), qacc.item(vl)
+        ctrl[ar] = tau_r
+        ctrl[al] = tau_l + hl
+        _mj_forward_skip(m, d, STAGE_VEL, 1)
+        a2r, a2l = qacc.item(vr), qacc.item(vl)
+        ctrl[al] = tau_l
+        resp[:] = linear_response(tau_r, tau_l, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+        return False
+
+    def response_matrix(self) -> tuple[float, float, float, float]:
+        """A of the acceleration response at the current state without disturbance, (A11, A12,
+        A21, A22), as respond finds it, on a scratch copy of the data (the run's own is left as
+        it is)."""
+        m = self.model
+        d = mujoco.MjData(m)
+        mujoco.mj_copyData(d, m, self.data)
+        d.qfrc_applied[:] = 0.0
+        mujoco.mj_step1(m, d)
+        a = []
+        for h in ((0.0, 0.0), (PERTURBATION, 0.0), (0.0, PERTURBATION)):
+            d.ctrl[self._ar] = self._ctrl[self._ar] + h[0]
+            d.ctrl[self._al] = self._ctrl[self._al] + h[1]
+            mujoco.mj_forwardSkip(m, d, STAGE_VEL, 1)
+            a += [float(d.qacc[self._vr]), float(d.qacc[self._vl])]
+        return linear_response(0.0, 0.0, *a, PERTURBATION, PERTURBATION)[:4]
+
+    def step_responded(self, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
+        """The rest of a step begun by respond: mj_step2 with these torques (the state's
+        position and velocity stages are respond's mj_step1)."""
+        ctrl = self._ctrl
+        ctrl[self._ar] = tau_r
+        ctrl[self._al] = tau_l
+        _mj_step2(self.model, self.data)
+        self._after_step()
+
+    def _after_step(self) -> None:
+        """What the sensors read after mj_step, or after mj_step2."""
         o = self.obs
         # .item() returns a Python float: every later operation on it is plain float arithmetic
         # (a numpy scalar costs several times as much per operation, downstream too).
@@ -204,6 +300,25 @@ def observe(q, v, s, phi: float, d: float, vr: int, vl: int, str_: int, stl: int
     yaw = atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     phi += (yaw - phi + math.pi) % _TWO_PI - math.pi
     return (x, y, phi, x + d * cos(phi), y + d * sin(phi), v[vr], v[vl], s[str_], s[stl])
+
+
+def linear_response(tr: float, tl: float, a0r: float, a0l: float, a1r: float, a1l: float,
+                    a2r: float, a2l: float, hr: float, hl: float
+                    ) -> tuple[float, float, float, float, float, float, float, float]:
+    """The response (A11, A12, A21, A22, a0_r, a0_l, tau0_r, tau0_l) from the accelerations a0
+    at torques (tr, tl), a1 with hr more on the right wheel and a2 with hl more on the left.
+    Plain scalar code, also compiled as it is by the compiled loop."""
+    return ((a1r - a0r) / hr, (a2r - a0r) / hl, (a1l - a0l) / hr, (a2l - a0l) / hl, a0r, a0l,
+            tr, tl)
+
+
+def response_holds(resp, tr: float, tl: float, ar: float, al: float) -> bool:
+    """Whether the response resp predicts the accelerations (ar, al) measured at torques
+    (tr, tl), within RESPONSE_ATOL + RESPONSE_RTOL |a|."""
+    pr = resp[0] * (tr - resp[6]) + resp[1] * (tl - resp[7]) + resp[4]
+    pl = resp[2] * (tr - resp[6]) + resp[3] * (tl - resp[7]) + resp[5]
+    return (abs(ar - pr) <= RESPONSE_ATOL + RESPONSE_RTOL * abs(ar)
+            and abs(al - pl) <= RESPONSE_ATOL + RESPONSE_RTOL * abs(al))
 
 
 def _yaw(quat: np.ndarray) -> float:
