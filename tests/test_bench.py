@@ -110,10 +110,23 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                      "parallel_wall_s": 5.0},
         "video": {"video_over_renderer": 1.2, "render_video_s_per_frame": 0.02,
                   "renderer_alone_s_per_frame": 0.016},
+        "algebraic": {k: v for p in ("analytic", "mujoco")
+                      for k, v in ((f"algebraic_over_sampled_{p}", 1.1),
+                                   (f"{p}_sampled_us_per_step", 1.0),
+                                   (f"{p}_algebraic_us_per_step", 1.1))},
     })
     assert set(summary) == set(bench.TARGETS)
     assert summary["output_over_loop"]["pass"] is False and "FAIL" in text
     assert summary["parallel_efficiency"]["pass"] is True
+
+
+def test_bench_algebraic_figures_are_ratios_per_plant():
+    bench = _bench()
+    doc = bench.measure_algebraic(rounds=1, steps=200)
+    for plant in ("analytic", "mujoco"):
+        for key in (f"algebraic_over_sampled_{plant}", f"{plant}_sampled_us_per_step",
+                    f"{plant}_algebraic_us_per_step"):
+            assert math.isfinite(doc[key]) and doc[key] > 0, key
 
 
 def test_inertia_table_is_kept_on_disk_and_read_back_exactly(tmp_path, monkeypatch):

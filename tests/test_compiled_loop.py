@@ -37,6 +37,31 @@ CASES = {
                                  "duration": 0.2},
     "analytic-afc-noise": {"plant": "analytic", "controller.name": "afc", "duration": 2.0,
                            "sensors.accel_noise_std": 0.01, "sensors.torque_noise_std": 0.1},
+    # The AFC loop's options: closed algebraically, the model IN, the linear prediction.
+    "analytic-algebraic-paper": {"plant": "analytic", "controller.afc_loop": "algebraic",
+                                 "duration": 2.0, **_SLOW_CIRCLE},
+    "analytic-model-linear-paper": {"plant": "analytic", "controller.inertia.kind": "model",
+                                    "controller.afc_predict": "linear", "duration": 2.0,
+                                    "sensors.torque_bias": 0.1, **_SLOW_CIRCLE},
+    "analytic-algebraic-nonfinite-diverges": {"plant": "analytic", "duration": 0.2,
+                                              "controller.afc_loop": "algebraic",
+                                              "disturbance.amplitude": 1e300},
+    # Its first step takes Newton iterations (the disturbance alone makes a wheel slip).
+    "mujoco-algebraic-paper": {"plant": "mujoco", "controller.afc_loop": "algebraic",
+                               "duration": 0.5, **_SLOW_CIRCLE},
+    # MuJoCo's soft contacts make its turning response ~12x Mbar^-1's: IN = Mbar is outside
+    # the sampled loop's bound there (docs/paper-mapping.md).
+    "mujoco-model-linear-diverges": {"plant": "mujoco", "disturbance.name": "none",
+                                     "duration": 1.0, "controller.inertia.kind": "model",
+                                     "controller.afc_predict": "linear", **_SLOW_CIRCLE},
+    "mujoco-model-scaled-linear": {"plant": "mujoco", "disturbance.amplitude": 1.0,
+                                   "duration": 1.0, "controller.inertia.kind": "model",
+                                   "controller.inertia.scale": 0.05,
+                                   "controller.afc_predict": "linear", **_SLOW_CIRCLE},
+    # A lap in 1 s asks more than friction gives: no torques solve the algebraic loop.
+    "mujoco-algebraic-unsolved-diverges": {"plant": "mujoco", "disturbance.name": "none",
+                                           "controller.afc_loop": "algebraic", "duration": 0.1,
+                                           "trajectory.period": 1.0},
 }
 
 
@@ -64,6 +89,7 @@ def _same(a, b) -> None:
                           [cb.inertia_r, cb.inertia_l, cb.estimate_r, cb.estimate_l],
                           equal_nan=True)
     assert pa.plant.env_contacts == pb.plant.env_contacts
+    assert np.array_equal(pa.plant.response, pb.plant.response, equal_nan=True)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -81,6 +107,8 @@ def test_compiled_and_python_loops_give_the_same_bits(name):
         assert status == "diverged"
     else:
         assert status == "ok"
+    if "unsolved" in name:
+        assert "algebraic AFC loop did not converge" in compiled[1].reason
 
 
 def test_contacts_with_the_environment_are_counted_alike():
