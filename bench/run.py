@@ -35,6 +35,10 @@ a neighbour's burst of load slows both sides of a ratio alike.
    paper.rrd that `wmr-mj paper` writes after its runs (about 10 s, one core) are not in it.
 6. video: `render_video` (the whole call: scene lines, text, H.264 encoding) per frame against
    `mujoco.Renderer` alone (mj_forward, update_scene, render) on the same frames, size and options.
+7. the algebraic AFC loop: `run_loop` (compiled) with controller.afc_loop = "algebraic" against
+   the same scenario with the sampled loop, per step, on each plant. The bench scenario without
+   its sensor noise (the algebraic loop reads the plant's response, not the sensors, and refuses
+   noise), on both sides.
 """
 
 from __future__ import annotations
@@ -84,6 +88,8 @@ TARGETS = {
     "peak_rss_mb": ("<", 400.0),
     "output_over_loop": ("<", 0.05),
     "video_over_renderer": ("<=", 1.5),
+    "algebraic_over_sampled_analytic": ("<=", 1.5),
+    "algebraic_over_sampled_mujoco": ("<=", 3.0),
 }
 
 
@@ -188,6 +194,35 @@ def measure_loop(rounds: int, steps: int) -> dict[str, Any]:
         "repeat_runs_identical": deterministic,
         "compiled_equals_python": same_bits,
     }
+
+
+# --- 7: the algebraic AFC loop against the sampled one ------------------------------------------
+
+def measure_algebraic(rounds: int, steps: int) -> dict[str, Any]:
+    duration = steps * 0.001
+    quiet = {"sensors.accel_noise_std": 0.0, "sensors.torque_noise_std": 0.0}
+    parts = {(plant, loop): build(resolve(None, {**BENCH_OVERRIDES, **quiet, "plant": plant,
+                                                 "duration": duration,
+                                                 "controller.afc_loop": loop}))
+             for plant in ("analytic", "mujoco") for loop in ("sampled", "algebraic")}
+    for p in parts.values():
+        _loop_cost(p, min(steps, 500))  # warm-up: compiling, caches
+    cost: dict[tuple[str, str], list[float]] = {k: [] for k in parts}
+    for _ in range(rounds):
+        for key, p in parts.items():
+            cost[key].append(_loop_cost(p, steps)[0])
+    out: dict[str, Any] = {
+        "what": f"{rounds} interleaved rounds of {steps} steps per plant and AFC loop, compiled; "
+                "the bench scenario without sensor noise; CPU time of this thread; medians",
+        "rounds": rounds, "steps": steps,
+    }
+    for plant in ("analytic", "mujoco"):
+        alg, smp = cost[(plant, "algebraic")], cost[(plant, "sampled")]
+        out[f"{plant}_sampled_us_per_step"] = 1e6 * statistics.median(smp)
+        out[f"{plant}_algebraic_us_per_step"] = 1e6 * statistics.median(alg)
+        out[f"algebraic_over_sampled_{plant}"] = statistics.median(
+            a / b for a, b in zip(alg, smp, strict=True))
+    return out
 
 
 # --- 3, 4: memory and output cost of one 360 s run, in a child process --------------------------
@@ -374,7 +409,8 @@ def _verdict(key: str, value: float) -> bool:
 
 
 def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    loop, run, par, vid = (results[k] for k in ("loop", "run", "parallel", "video"))
+    loop, run, par, vid, alg = (results[k] for k in ("loop", "run", "parallel", "video",
+                                                     "algebraic"))
     rows = [
         ("loop / bare mj_step (per step)", "loop_over_mj_step", loop["loop_over_mj_step"],
          f"{loop['loop_us_per_step']:.2f} us vs {loop['bare_mj_step_us_per_step']:.2f} us"),
@@ -395,7 +431,11 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         ("video / Renderer alone (per frame)", "video_over_renderer", vid["video_over_renderer"],
          f"{1e3 * vid['render_video_s_per_frame']:.1f} ms vs "
          f"{1e3 * vid['renderer_alone_s_per_frame']:.1f} ms"),
-    ]
+    ] + [(f"algebraic / sampled AFC, {plant}", f"algebraic_over_sampled_{plant}",
+          alg[f"algebraic_over_sampled_{plant}"],
+          f"{alg[f'{plant}_algebraic_us_per_step']:.2f} us vs "
+          f"{alg[f'{plant}_sampled_us_per_step']:.2f} us per step")
+         for plant in ("analytic", "mujoco")]
     lines = [f"{'figure':36} {'measured':>9} {'target':>8}  {'':4}  detail"]
     summary = {}
     for name, key, value, detail in rows:
@@ -408,7 +448,8 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         lines.append(f"{name:36} {value:9.3f} {op + ' ' + format(target, 'g'):>8}  "
                      f"{'pass' if ok else 'FAIL':4}  {detail}")
     lines.append("")
-    lines += [f"{key}: {results[key]['what']}" for key in ("loop", "run", "parallel", "video")
+    lines += [f"{key}: {results[key]['what']}"
+              for key in ("loop", "run", "parallel", "video", "algebraic")
               if "what" in results[key]]
     return "\n".join(lines), summary
 
@@ -431,6 +472,7 @@ def main(argv: list[str] | None = None) -> int:
     steps = [("run", lambda: measure_run(360.0)),
              ("loop", lambda: measure_loop(plan["rounds"], plan["steps"])),
              ("video", lambda: measure_video(plan["video_s"])),
+             ("algebraic", lambda: measure_algebraic(plan["rounds"], plan["steps"])),
              ("parallel", lambda: measure_parallel(plan["matrix_s"]))]
     for key, fn in steps:
         t0 = time.perf_counter()
