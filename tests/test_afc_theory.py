@@ -74,7 +74,7 @@ class OneWheelToys:
 def _toy_run(j: float, inertia: float, dist: np.ndarray, afc_loop: str, n: int = 2000):
     dt = 0.001
     t = np.arange(n) * dt
-    ref = make_reference({"name": "circle", "radius": 5.0, "period": 360.0}, n * dt).tabulate(t)
+    ref = make_reference({"name": "circle", "radius": 5.0, "period": 360.0}).tabulate(t)
     plant = OneWheelToys(j, dt)
     plant.reset(*initial_state(ref[0], P))
     ctrl = make_controller("pd-afc", params=P, inertia=ConstantInertia(inertia, inertia), dt=dt,
