@@ -37,6 +37,7 @@ from wmr_mj.compiled_loop import (
     UNSOLVED,
     K,
 )
+from wmr_mj.kernel_cache import kernel_cache_dir
 from wmr_mj.loop import ALGEBRAIC_SOLVES, CHECK_EVERY
 from wmr_mj.plants.analytic import acceleration_response, compiled_ode3_step
 from wmr_mj.plants.mujoco_plant import (
@@ -75,6 +76,10 @@ _mj_forward_skip = numba.types.ExternalFunction(
     "mj_forwardSkip", numba.types.void(numba.types.intp, numba.types.intp, numba.types.intc,
                                        numba.types.intc))
 
+# numba's cache is keyed on each function's own file only: the folder is keyed on every source
+# compiled here (wmr_mj/kernel_cache.py). Set for this module's compilations, restored at its end.
+_saved_cache_dir = numba.config.CACHE_DIR
+numba.config.CACHE_DIR = kernel_cache_dir(numba.__version__, mujoco.__version__)
 _jit = numba.njit(cache=True)
 _lookup = _jit(table_lookup)
 _cascade = _jit(cascade_step)
@@ -256,3 +261,6 @@ def analytic_chunk(k0, k1, s, kc, dt, limit, ob, g, st, tab, ref, dist, noise, n
                 return TOO_FAR
             pos[LAST_GOOD] = k
     return DONE
+
+
+numba.config.CACHE_DIR = _saved_cache_dir
