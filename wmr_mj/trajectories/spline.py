@@ -25,9 +25,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PPoly
+from scipy.linalg import get_lapack_funcs
 
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_MAGNITUDE, MAX_WAYPOINTS, InputError
 from wmr_mj.trajectories.base import PAPER_ROUTE, Timing, heading_columns, period_seconds
 
 SPEED_PROFILES: tuple[str, ...] = ("auto", "constant", "ramped")
@@ -36,6 +37,10 @@ POINT_TOL = 1e-9
 # Arc-length table resolution per knot interval of the spline, and nodes per sub-cell.
 _SUBCELLS = 32
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
+# Points per block where the spline is evaluated at many points (quadrature nodes, the cusp
+# check's samples): the temporaries are bounded by the block, so memory grows with the waypoint
+# count only by the arc-length table the inverse spline keeps.
+_BLOCK = 1 << 16
 # A spline whose parameter speed falls below this fraction of its mean, or whose tangent turns by
 # more than a right angle between samples 1/256 of a knot interval apart, has (nearly) a cusp: its
 # tangent, hence the robot's heading, would flip there.
@@ -131,13 +136,15 @@ class WaypointSpline:
         # arc-length table s(τ) on sub-cells of every knot interval, then its C² inverse τ(s)
         edges = _subcell_edges(tau)
         speed_edges = _speed(self._d1, edges)
-        fine = self._d1(np.linspace(0.0, tau[-1], 8 * len(edges)))
-        turn_back = np.einsum("ij,ij->i", fine[1:], fine[:-1]) <= 0.0
-        too_slow = np.hypot(fine[:, 0], fine[:, 1]) < _MIN_SPEED_RATIO * np.mean(speed_edges)
-        if turn_back.any() or too_slow.any():
+        if _has_cusp(self._d1, float(tau[-1]), 8 * len(edges),
+                     _MIN_SPEED_RATIO * float(np.mean(speed_edges))):
             raise InputError("trajectory.points", "waypoints that reverse direction",
                              "waypoints whose fitted curve has no cusp (no back-and-forth)")
-        s_edges = np.concatenate(([0.0], np.cumsum(_cell_lengths(self._d1, edges))))
+        slopes = 1.0 / speed_edges[0], 1.0 / speed_edges[-1]
+        del speed_edges
+        s_edges = np.empty(len(edges))
+        s_edges[0] = 0.0
+        np.cumsum(_cell_lengths(self._d1, edges), out=s_edges[1:])
         self.length = float(s_edges[-1])
         self._tau_end = float(tau[-1])
         if closed:
@@ -146,9 +153,7 @@ class WaypointSpline:
             # acceleration of P do not jump from one lap to the next)
             self._tau_of_s: Any = _PeriodicInverse(s_edges, edges)
         else:
-            self._tau_of_s = CubicSpline(
-                s_edges, edges,
-                bc_type=((1, 1.0 / speed_edges[0]), (1, 1.0 / speed_edges[-1])))
+            self._tau_of_s = _clamped_spline(s_edges, edges, *slopes)
 
         self.period = period_seconds(period, self.length)
         constant = speed_profile == "constant" or (speed_profile == "auto" and closed)
@@ -202,8 +207,9 @@ class TimedSpline:
         if times.ndim != 1 or len(times) != len(pts):
             raise InputError("trajectory.t", f"shape {times.shape}",
                              f"one time per point ({len(pts)})")
-        if not np.all(np.isfinite(times)):
-            raise InputError("trajectory.t", "a non-finite time", "finite numbers")
+        if not np.all(np.isfinite(times) & (np.abs(times) <= MAX_MAGNITUDE)):
+            raise InputError("trajectory.t", "a non-finite or huge time",
+                             f"finite numbers within ±{MAX_MAGNITUDE:g} s")
         if len(times) < 3:
             raise InputError("trajectory.t", f"{len(times)} sample(s)", "at least 3 samples")
         steps = np.diff(times)
@@ -253,8 +259,15 @@ def _as_points(points: Any) -> np.ndarray:
         raise InputError("trajectory.points", points, "an (n, 2) array of numbers") from None
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise InputError("trajectory.points", f"shape {pts.shape}", "an (n, 2) array of x, y")
+    if len(pts) > MAX_WAYPOINTS:
+        raise InputError("trajectory.points", f"{len(pts)} points", f"at most {MAX_WAYPOINTS}")
     if not np.all(np.isfinite(pts)):
         raise InputError("trajectory.points", "a non-finite coordinate", "finite numbers")
+    big = np.abs(pts) > MAX_MAGNITUDE
+    if big.any():
+        i = int(np.argmax(big.any(axis=1)))
+        raise InputError("trajectory.points", f"point {i}: {pts[i].tolist()}",
+                         f"coordinates within ±{MAX_MAGNITUDE:g} m")
     return pts
 
 
@@ -264,22 +277,99 @@ def _spline_length(d1: Any, knots: np.ndarray) -> float:
 
 
 def _subcell_edges(knots: np.ndarray) -> np.ndarray:
-    """Every knot interval cut into _SUBCELLS equal cells: the edges, knots included."""
-    return np.concatenate([np.linspace(knots[i], knots[i + 1], _SUBCELLS, endpoint=False)
-                           for i in range(len(knots) - 1)] + [knots[-1:]])
+    """Every knot interval cut into _SUBCELLS equal cells: the edges, knots included.
+
+    The values of np.linspace(knots[i], knots[i + 1], _SUBCELLS, endpoint=False), computed the
+    same way (start + j * step) for all intervals at once.
+    """
+    step = (knots[1:] - knots[:-1]) / _SUBCELLS
+    inner = np.arange(_SUBCELLS, dtype=float)[None, :] * step[:, None] + knots[:-1, None]
+    return np.concatenate([inner.ravel(), knots[-1:]])
 
 
 def _speed(d1: Any, tau: np.ndarray) -> np.ndarray:
-    d = d1(tau)
-    return np.hypot(d[..., 0], d[..., 1])
+    """|dP/dτ| at tau, evaluated a block at a time."""
+    out = np.empty(tau.shape)
+    flat_tau, flat_out = tau.reshape(-1), out.reshape(-1)
+    for i in range(0, flat_tau.size, _BLOCK):
+        d = d1(flat_tau[i:i + _BLOCK])
+        flat_out[i:i + _BLOCK] = np.hypot(d[:, 0], d[:, 1])
+    return out
 
 
 def _cell_lengths(d1: Any, edges: np.ndarray) -> np.ndarray:
     """Curve length over each cell between edges, by Gauss-Legendre (the spline is a polynomial
     there, its speed smooth, so 5 nodes on a cell of 1/32 of a knot interval reach ~1e-12)."""
-    half = 0.5 * np.diff(edges)
-    nodes = (0.5 * (edges[1:] + edges[:-1]))[:, None] + half[:, None] * _GL_X[None, :]
-    return half * (_speed(d1, nodes) @ _GL_W)
+    out = np.empty(len(edges) - 1)
+    cells = max(1, _BLOCK // len(_GL_X))
+    for i in range(0, len(out), cells):
+        e = edges[i:i + cells + 1]
+        half = 0.5 * np.diff(e)
+        nodes = (0.5 * (e[1:] + e[:-1]))[:, None] + half[:, None] * _GL_X[None, :]
+        out[i:i + cells] = half * (_speed(d1, nodes) @ _GL_W)
+    return out
+
+
+def _has_cusp(d1: Any, tau_end: float, n: int, min_speed: float) -> bool:
+    """Whether the tangent turns back (by more than a right angle between neighbours) or the
+    parameter speed falls below min_speed anywhere on np.linspace(0, tau_end, n), a block of
+    those samples at a time (each block starts on the previous block's last sample)."""
+    step = tau_end / (n - 1)
+    prev = None
+    for i in range(0, n, _BLOCK):
+        tau = np.arange(i, min(i + _BLOCK, n), dtype=float) * step
+        if i + _BLOCK >= n:
+            tau[-1] = tau_end  # as linspace ends: exactly on the last knot
+        d = d1(tau)
+        if np.any(np.hypot(d[:, 0], d[:, 1]) < min_speed):
+            return True
+        if prev is not None:
+            d = np.vstack([prev, d])
+        if np.any(np.einsum("ij,ij->i", d[1:], d[:-1]) <= 0.0):
+            return True
+        prev = d[-1:]
+    return False
+
+
+def _clamped_spline(x: np.ndarray, y: np.ndarray, slope0: float, slope1: float) -> PPoly:
+    """CubicSpline(x, y, bc_type=((1, slope0), (1, slope1))) for 1-D data, in about half the
+    memory: the same tridiagonal system solved by the same LAPACK routine (gtsv) and the same
+    coefficient formulas, with fewer temporaries (the arc-length table has 32 points per
+    waypoint, and scipy's general path holds about 17 arrays of its length at its peak)."""
+    n = len(x)
+    dx = np.diff(x)
+    slope = np.diff(y)
+    slope /= dx
+    # rows 0 and n-1 fix the end slopes; row i couples slopes i-1, i, i+1 (C² at knot i)
+    lower, diag, upper = np.empty(n - 1), np.empty(n), np.empty(n - 1)
+    lower[:-1], lower[-1] = dx[1:], 0.0
+    diag[1:-1] = dx[:-1] + dx[1:]
+    diag[1:-1] *= 2
+    diag[0] = diag[-1] = 1.0
+    upper[0], upper[1:] = 0.0, dx[:-1]
+    rhs = np.empty(n)
+    rhs[1:-1] = dx[1:] * slope[:-1]
+    rhs[1:-1] += dx[:-1] * slope[1:]
+    rhs[1:-1] *= 3
+    rhs[0], rhs[-1] = slope0, slope1
+    gtsv = get_lapack_funcs("gtsv", (diag, rhs))
+    m, info = gtsv(lower, diag, upper, rhs, True, True, True, True)[3:]
+    if info != 0:
+        raise np.linalg.LinAlgError("singular arc-length table")
+    del lower, diag, upper, rhs  # solved in place: m is rhs
+    # the Hermite form of CubicHermiteSpline: t = (m0 + m1 - 2 slope) / dx, then
+    # c = [t / dx, (slope - m0) / dx - t, m0, y0]
+    c = np.empty((4, n - 1))
+    np.add(m[:-1], m[1:], out=c[1])
+    c[1] -= 2 * slope
+    c[1] /= dx
+    np.divide(c[1], dx, out=c[0])
+    np.subtract(slope, m[:-1], out=c[2])
+    c[2] /= dx
+    np.subtract(c[2], c[1], out=c[1])
+    c[2] = m[:-1]
+    c[3] = y[:-1]
+    return PPoly(c, x)
 
 
 def _drop_duplicates(pts: np.ndarray) -> np.ndarray:
