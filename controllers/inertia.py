@@ -48,7 +48,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_TABLE_POINTS, MAX_UNIVERSE_POINTS, InputError
 from wmr_mj.params import ReducedModel, RobotParams
 
 SET_NAMES: tuple[str, ...] = ("VS", "S", "M", "L", "VL")
@@ -214,10 +214,12 @@ def check_config(cfg: FuzzyInertiaConfig, field: str = FIELD) -> None:
     _check_range(cfg.out_range, f"{field}.out_range", positive=True, max_width=None)
     for var, table in (("phi", cfg.phi_mf), ("INR", cfg.inr_mf), ("INL", cfg.inl_mf)):
         _check_mf_table(table, f"{field}.mf.{var}")
-    for name, low in (("universe_points", 11), ("table_points", 5)):
+    # Upper bounds: computing the table costs about table_points x universe_points.
+    for name, low, high in (("universe_points", 11, MAX_UNIVERSE_POINTS),
+                            ("table_points", 5, MAX_TABLE_POINTS)):
         value = getattr(cfg, name)
-        if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
-            raise InputError(f"{field}.{name}", value, f"an integer >= {low}")
+        if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
+            raise InputError(f"{field}.{name}", value, f"an integer >= {low} and <= {high}")
 
 
 def wrap_heading(phi: float, lo: float, hi: float) -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 
@@ -22,3 +23,58 @@ def require(condition: bool, field: str, value: Any, allowed: str) -> None:
     """Raise InputError(field, value, allowed) unless condition holds."""
     if not condition:
         raise InputError(field, value, allowed)
+
+
+# --- Bounds on input ----------------------------------------------------------------------------
+# Every input whose range or cost has no natural limit is bounded here, once, and refused beyond
+# it with an InputError (README, "Bounds"). Each bound is far beyond any real use. The magnitude
+# bounds keep every derived number finite (products of a few bounded SI values stay far from
+# float overflow and underflow), so that no NaN or infinity enters a run from its input; the
+# count bounds keep the cost of one input in proportion.
+
+MAX_MAGNITUDE = 1e6
+"""|x| of every number of a scenario not bounded otherwise below (SI units), and of waypoints (m),
+CSV times (s) and torque profile values (N m)."""
+MIN_POSITIVE = 1e-6
+"""The smallest non-zero robot parameter (they divide: a half-track of 1e-300 m is 1/0)."""
+MIN_DT = 1e-6
+"""s: the smallest control step."""
+MAX_STEPS = 50_000_000
+"""Control steps of a run (duration / dt, a whole number) and of `validate`."""
+MAX_SEED = 2**63 - 1
+"""Seeds are integers 0 ... MAX_SEED (TOML's integer range)."""
+MAX_DIVERGENCE_ERROR = 1e12
+"""m: the largest `divergence.max_error` (its default 1e9 means "never")."""
+MAX_WAYPOINTS = 100_000
+"""Rows of a trajectory CSV, waypoints or timed samples (the fitted spline keeps about 1.4 kB a
+waypoint)."""
+MAX_PROFILE_ROWS = 1_000_000
+"""Rows of a `validate` torque profile CSV."""
+MAX_UNIVERSE_POINTS = 10_001
+"""`controller.inertia.universe_points` (the fuzzy table costs universe_points x table_points)."""
+MAX_TABLE_POINTS = 8_193
+"""`controller.inertia.table_points`."""
+MAX_RUNS = 10_000
+"""Runs of a sweep (combinations x repeats), counted before any is expanded; `--max-runs N`
+raises it."""
+
+
+def is_number(value: Any) -> bool:
+    """An int or float, not a bool (`radius = true` in a TOML file is a mistake, not 1)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def within(value: Any, bound: float = MAX_MAGNITUDE) -> bool:
+    """Whether value is a finite number within ±bound (an int of any size is compared exactly:
+    converting 10**400 to float would raise)."""
+    if not is_number(value):
+        return False
+    if isinstance(value, int):
+        return -bound <= value <= bound
+    return math.isfinite(value) and abs(value) <= bound
+
+
+def check_magnitude(field: str, value: Any, bound: float = MAX_MAGNITUDE) -> None:
+    """Raise InputError unless value is a finite number within ±bound."""
+    if not within(value, bound):
+        raise InputError(field, value, f"a finite number within ±{bound:g}")

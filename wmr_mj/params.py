@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_MAGNITUDE, MIN_POSITIVE, InputError
 
 
 @dataclass(frozen=True)
@@ -92,22 +92,25 @@ _POSITIVE = ("r", "b", "m", "mw", "I", "Iw", "castor_x", "castor_radius", "casto
              "castor_wheel_mass", "castor_fork_inertia", "chassis_front", "chassis_half_width",
              "chassis_thickness",
              "com_height", "wheel_width", "friction")
-_MAX = 1e6
+_MAX = MAX_MAGNITUDE
 _NON_NEGATIVE = ("d", "castor_trail", "castor_damping", "chassis_rear")
 
 
 def validate(p: RobotParams, prefix: str = "robot") -> RobotParams:
     """Refuse physically impossible parameter sets, naming the field."""
-    # The bound keeps the inertia bookkeeping (squares of lengths times masses) far from float
-    # overflow; no wheeled robot comes near it in SI units.
+    # The bounds keep the inertia bookkeeping (squares of lengths times masses, and divisions by
+    # them) far from float overflow and underflow; no wheeled robot comes near them in SI units.
     for name in _POSITIVE:
         v = getattr(p, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= _MAX):
-            raise InputError(f"{prefix}.{name}", v, f"a number > 0 and <= {_MAX:g}")
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and MIN_POSITIVE <= v <= _MAX):
+            raise InputError(f"{prefix}.{name}", v,
+                             f"a number >= {MIN_POSITIVE:g} and <= {_MAX:g}")
     for name in _NON_NEGATIVE:
         v = getattr(p, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= _MAX):
-            raise InputError(f"{prefix}.{name}", v, f"a number >= 0 and <= {_MAX:g}")
+        if not (isinstance(v, (int, float)) and math.isfinite(v)
+                and (v == 0 or MIN_POSITIVE <= v <= _MAX)):
+            raise InputError(f"{prefix}.{name}", v,
+                             f"0, or a number >= {MIN_POSITIVE:g} and <= {_MAX:g}")
     mcast = p.castor_fork_mass + p.castor_wheel_mass
     if p.m <= 2 * p.mw + mcast:
         raise InputError(f"{prefix}.m", p.m,

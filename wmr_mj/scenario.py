@@ -22,7 +22,17 @@ import tomli_w
 from wmr_mj.disturbances import DISTURBANCE_DEFAULTS
 from wmr_mj.disturbances import MODES as DISTURBANCE_MODES
 from wmr_mj.disturbances import NAMES as DISTURBANCE_NAMES
-from wmr_mj.errors import InputError
+from wmr_mj.errors import (
+    MAX_DIVERGENCE_ERROR,
+    MAX_MAGNITUDE,
+    MAX_SEED,
+    MAX_STEPS,
+    MIN_DT,
+    InputError,
+    check_magnitude,
+    is_number,
+    within,
+)
 from wmr_mj.sensors import SENSOR_DEFAULTS
 
 PLANTS = ("mujoco", "analytic")
@@ -148,20 +158,26 @@ def resolve(config: str | Path | None = None, overrides: dict[str, Any] | None =
     return validate(sc)
 
 
+def _fmt(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
 def _number(sc: dict[str, Any], key: str, lo: float | None = None, lo_open: bool = True,
-            integer: bool = False, note: str = "") -> None:
+            integer: bool = False, note: str = "", hi: float = MAX_MAGNITUDE) -> None:
     node: Any = sc
     for part in key.split("."):
         node = node[part]
-    ok = isinstance(node, (int, float)) and not isinstance(node, bool)
-    if integer:
-        ok = ok and float(node).is_integer()
-    ok = ok and math.isfinite(node)
+    ok = within(node, hi)
+    if ok and integer:
+        ok = isinstance(node, int) or float(node).is_integer()
     if ok and lo is not None:
         ok = node > lo if lo_open else node >= lo
     if not ok:
         kind = "an integer" if integer else "a finite number"
-        bound = "" if lo is None else f" {'>' if lo_open else '>='} {lo:g}"
+        if lo is None:
+            bound = f" within ±{_fmt(hi)}"
+        else:
+            bound = f" {'>' if lo_open else '>='} {_fmt(lo)} and <= {_fmt(hi)}"
         raise InputError(key, node, f"{kind}{bound}{note}")
 
 
@@ -170,41 +186,66 @@ def _choice(value: Any, key: str, allowed: tuple[str, ...]) -> None:
         raise InputError(key, value, f"one of {list(allowed)}")
 
 
+# Numbers bounded otherwise than by MAX_MAGNITUDE (every other number of a scenario is within it).
+_WIDER = {"seed": MAX_SEED, "divergence.max_error": MAX_DIVERGENCE_ERROR}
+
+
+def _check_magnitudes(node: Any, key: str) -> None:
+    """Every number under `node` finite and within ±MAX_MAGNITUDE (or its _WIDER bound)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _check_magnitudes(v, f"{key}.{k}" if key else str(k))
+    elif isinstance(node, list):
+        for v in node:
+            _check_magnitudes(v, key)
+    elif is_number(node):
+        check_magnitude(key, node, _WIDER.get(key, MAX_MAGNITUDE))
+
+
 def validate(sc: dict[str, Any]) -> dict[str, Any]:
-    """Check every field; build the parts that check themselves (robot, trajectory, IN)."""
+    """Check every field; build the parts that check themselves (robot, trajectory, IN).
+
+    The bounds are wmr_mj.errors' (README, "Bounds").
+    """
     from controllers.inertia import make_inertia
     from wmr_mj.params import robot_params
 
     _choice(sc["plant"], "plant", PLANTS)
-    _number(sc, "duration", 0.0)
-    _number(sc, "dt", 0.0)
-    _number(sc, "seed", 0.0, lo_open=False, integer=True)
+    _number(sc, "duration", 0.0, note=" (s)")
+    _number(sc, "dt", MIN_DT, lo_open=False, note=" (s)")
+    _number(sc, "seed", 0, lo_open=False, integer=True, hi=MAX_SEED)
     sc["seed"] = int(sc["seed"])
-    if sc["dt"] > sc["duration"]:
-        raise InputError("dt", sc["dt"], f"<= duration ({sc['duration']:g} s)")
-    if sc["duration"] / sc["dt"] > 5e7:
-        raise InputError("duration", sc["duration"], f"at most 5e7 steps of dt={sc['dt']:g} s")
+    duration, dt = sc["duration"], sc["dt"]
+    if dt > duration:
+        raise InputError("dt", dt, f"<= duration ({duration:g} s)")
+    steps = duration / dt
+    if steps > MAX_STEPS:
+        raise InputError("duration", duration, f"at most {MAX_STEPS:g} steps of dt={dt:g} s")
+    if abs(steps - round(steps)) > 1e-9 * steps:
+        # a rounded step count would run another duration than the one recorded
+        raise InputError("dt", dt, f"a divisor of duration ({duration:g} s / {dt:g} s = "
+                         f"{steps:.6g} steps, not a whole number)")
     c = sc["controller"]
     _choice(c["name"], "controller.name", CONTROLLER_NAMES)
     _choice(c["form"], "controller.form", ("velocity", "position"))
     for g in ("kp", "kd"):
         v = c[g]
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
+        if is_number(v):
             c[g] = v = [float(v)] * 3
-        if not (isinstance(v, list) and len(v) == 3 and all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                for x in v)):
-            raise InputError(f"controller.{g}", v, "a number or 3 numbers [x, y, phi]")
+        if not (isinstance(v, list) and len(v) == 3 and all(within(x) for x in v)):
+            raise InputError(f"controller.{g}", v,
+                             f"a number or 3 numbers [x, y, phi] within ±{MAX_MAGNITUDE:g}")
     if not isinstance(c["feedforward"], bool):
         raise InputError("controller.feedforward", c["feedforward"], "true or false")
     _number(sc, "controller.accel_filter_hz", 0.0, lo_open=False)
     _check_afc_loop(sc)
-    make_inertia(c["inertia"], params=robot_params(sc["robot"]))
     dist = sc["disturbance"]
     _choice(dist["name"], "disturbance.name", DISTURBANCE_NAMES)
     _choice(dist["mode"], "disturbance.mode", DISTURBANCE_MODES)
-    for k in ("amplitude", "frequency", "phase"):
+    for k in ("amplitude", "phase"):
         _number(sc, f"disturbance.{k}")
+    # Faster than the Nyquist rate the sampled disturbance is another, slower one.
+    _number(sc, "disturbance.frequency", hi=math.pi / dt, note=" (rad/s: the Nyquist rate pi/dt)")
     _number(sc, "disturbance.fraction", 0.0, lo_open=False,
             note=" (of the wheels' friction-torque bound, for the feasible disturbance)")
     for k in SENSOR_DEFAULTS:
@@ -212,17 +253,19 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
             _number(sc, f"sensors.{k}", 0.0, lo_open=False)
         else:
             _number(sc, f"sensors.{k}")
-    _number(sc, "divergence.max_error", 0.0)
+    _number(sc, "divergence.max_error", 0.0, hi=MAX_DIVERGENCE_ERROR)
     _choice(sc["environment"]["name"], "environment.name", ("auto", "none", "roundabout"))
     _number(sc, "output.timeseries_hz", 0.0, lo_open=False,
             note=" (Hz of the rows written to timeseries.npz; 0 = every control step)")
-    robot_params(sc["robot"])
     traj = sc["trajectory"]
     if not isinstance(traj.get("name"), str):
         raise InputError("trajectory.name", traj.get("name"), "a built-in name or a .csv path")
     from wmr_mj.trajectories.registry import timing_of
 
     timing_of(traj)  # period and speed: numbers >= 0, not both set (the rest is built later)
+    robot = robot_params(sc["robot"])  # its own bounds, with the robot's own wording
+    _check_magnitudes({k: v for k, v in sc.items() if k != "robot"}, "")
+    make_inertia(c["inertia"], params=robot)
     return sc
 
 

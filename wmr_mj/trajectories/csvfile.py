@@ -12,11 +12,12 @@ from __future__ import annotations
 import csv
 import math
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_MAGNITUDE, MAX_WAYPOINTS, InputError
 from wmr_mj.trajectories.base import PAPER_ROUTE, Reference, Timing
 from wmr_mj.trajectories.spline import TimedSpline, WaypointSpline
 
@@ -65,27 +66,37 @@ def _read(path: Path) -> tuple[tuple[str, ...], list[list[float]]]:
     """The normalised header and the numeric rows of the file, or an InputError."""
     try:
         with path.open(newline="", encoding="utf-8") as f:
-            lines = list(csv.reader(f))
+            # read as it parses: a file too long, or not text, is refused at its first bad line
+            return _parse(path, csv.reader(f))
     except FileNotFoundError:
         raise InputError("trajectory", f"{path} (no such file)",
                          f"an existing CSV file with {_ALLOWED_HEADERS}") from None
     except (OSError, UnicodeDecodeError, csv.Error) as err:
         raise InputError("trajectory", f"{path} ({type(err).__name__}: {err})",
                          f"a readable UTF-8 CSV file with {_ALLOWED_HEADERS}") from None
-    if not lines:
+
+
+def _parse(path: Path, lines: Iterator[list[str]]) -> tuple[tuple[str, ...], list[list[float]]]:
+    first = next(lines, None)
+    if first is None:
         raise InputError("trajectory", f"{path}: empty file", _ALLOWED_HEADERS)
-    header = tuple(cell.strip().lower() for cell in lines[0])
+    header = tuple(cell.strip().lower() for cell in first)
     if header and header[0].startswith("\ufeff"):  # a byte-order mark from spreadsheet exports
         header = (header[0][1:],) + header[1:]
     if header not in HEADERS:
-        raise InputError("trajectory", f"{path}: header {','.join(lines[0])!r}", _ALLOWED_HEADERS)
+        raise InputError("trajectory", f"{path}: header {','.join(first)!r}", _ALLOWED_HEADERS)
     rows: list[list[float]] = []
-    for lineno, cells in enumerate(lines[1:], start=2):
+    blank = 0  # the first blank line so far: harmless if only blank lines follow it
+    for lineno, cells in enumerate(lines, start=2):
         if not cells or all(not c.strip() for c in cells):
-            if all(not c.strip() for line in lines[lineno - 1:] for c in line):
-                break  # trailing blank lines are harmless
-            raise InputError("trajectory", f"{path}: line {lineno} is blank",
+            blank = blank or lineno
+            continue
+        if blank:
+            raise InputError("trajectory", f"{path}: line {blank} is blank",
                              "one row of numbers per line")
+        if len(rows) == MAX_WAYPOINTS:
+            raise InputError("trajectory", f"{path}: more than {MAX_WAYPOINTS} rows",
+                             f"at most {MAX_WAYPOINTS} rows (waypoints or timed samples)")
         if len(cells) != len(header):
             raise InputError("trajectory", f"{path}: line {lineno} has {len(cells)} cells",
                              f"{len(header)} cells per row ({','.join(header)})")
@@ -99,6 +110,10 @@ def _read(path: Path) -> tuple[tuple[str, ...], list[list[float]]]:
             if not math.isfinite(value):
                 raise InputError("trajectory", f"{where}: {cell.strip()!r}",
                                  "a finite number (no nan or inf)")
+            if abs(value) > MAX_MAGNITUDE:
+                raise InputError("trajectory", f"{where}: {cell.strip()!r}",
+                                 f"a number within ±{MAX_MAGNITUDE:g} "
+                                 f"({'s' if name == 't' else 'm'})")
             row.append(value)
         rows.append(row)
     return header, rows
