@@ -17,6 +17,7 @@ from controllers.inertia import make_inertia
 from controllers.tracking import Gains
 from wmr_mj.disturbances import disturbance_table
 from wmr_mj.environment.registry import make_environment
+from wmr_mj.errors import InputError
 from wmr_mj.params import RobotParams, robot_params
 from wmr_mj.sensors import Sensors
 from wmr_mj.trajectories.base import PSI, VX, VY, X, Y
@@ -73,6 +74,14 @@ def build(sc: dict[str, Any]) -> RunParts:
     reference = make_reference(sc["trajectory"])
     ref = reference.tabulate(t)
     dist = disturbance_table(sc["disturbance"], t, params)
+    # The bounds on input (wmr_mj.errors) keep these finite; this makes sure no NaN or
+    # infinity enters a run from its input whatever a trajectory's own options allow.
+    for table, key in ((ref, "trajectory"), (dist, "disturbance")):
+        bad = ~np.isfinite(table).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise InputError(key, sc[key], f"options whose table is finite at every step "
+                             f"(it is not at t = {k * dt:g} s)")
     if sc["plant"] == "mujoco":
         from wmr_mj.plants.mujoco_plant import MujocoPlant
 

@@ -8,17 +8,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 from pathlib import Path
 from typing import Any
 
 from wmr_mj.argtypes import positive_int
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_MAGNITUDE, InputError, within
 from wmr_mj.gl import prepare_environment, require_offscreen_rendering
 from wmr_mj.outputs.files import check_out_dir
 
 DEFAULT_OUT = Path("recordings")
+# What `run` writes into its folder (each must be free to be a file).
+RUN_FILES = ("metrics.json", "scenario.toml", "timeseries.npz", "run.rrd", "video.mp4")
 
 # MUJOCO_GL is read by mujoco when it is first imported, so it is settled before any command
 # runs: egl where there is no display, and a value mujoco would refuse set aside.
@@ -32,14 +35,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _positive_float(name: str):
+    allowed = f"{name}: got {{!r}}; allowed: a number > 0 and <= {MAX_MAGNITUDE:g}"
+
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{name}: got {text!r}; allowed: a number > 0") from None
-        if not (v > 0 and v < float("inf")):
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; allowed: a number > 0")
+            raise argparse.ArgumentTypeError(allowed.format(text)) from None
+        if not 0 < v <= MAX_MAGNITUDE:
+            raise argparse.ArgumentTypeError(allowed.format(text))
         return v
 
     return parse
@@ -61,11 +65,13 @@ QUICK = 60.0
 
 def _point(name: str):
     def parse(text: str) -> tuple[float, float]:
+        allowed = f"{name}: got {text!r}; allowed: X,Y (two numbers within ±{MAX_MAGNITUDE:g} m)"
         try:
             x, y = (float(v) for v in text.split(","))
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{name}: got {text!r}; allowed: X,Y (two numbers, metres)") from None
+            raise argparse.ArgumentTypeError(allowed) from None
+        if not (within(x) and within(y)):
+            raise argparse.ArgumentTypeError(allowed)
         return x, y
 
     return parse
@@ -164,7 +170,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
     over.update(_parse_set(a.set))
     sc = resolve(a.config, over)
     out = Path(a.out) if a.out else DEFAULT_OUT / f"run-{label(sc)}"
-    check_out_dir(out)
+    check_out_dir(out, files=RUN_FILES)
     if a.video and sc["plant"] != "mujoco":
         raise InputError("--video", True, "only with --plant mujoco")
     if a.video:
@@ -190,6 +196,12 @@ def _cmd_validate(a: argparse.Namespace) -> int:
     res = run_validation(params, a.profile, a.duration, a.tol)
     if a.json:
         print(json.dumps(res.to_json(), indent=2))
+    elif res.non_finite_at is not None:
+        # no pose, no deviation: a number that is not a result is not printed as one
+        bad = [name for name, s in res.plants.items()
+               if not all(math.isfinite(s[k]) for k in ("x", "y", "phi"))]
+        print(f"FAILED: the pose of the {' and '.join(bad) or 'plants'} plant is not finite "
+              f"from t={res.non_finite_at:.3f} s on; the plants are not compared")
     else:
         for name, s in res.plants.items():
             print(f"{name:>8}: x={s['x']:+.4f} m  y={s['y']:+.4f} m  phi={s['phi']:+.4f} rad  "
@@ -206,7 +218,8 @@ def _cmd_validate(a: argparse.Namespace) -> int:
 
 
 def _subset(flag: str, text: str, allowed: tuple[str, ...]) -> list[str]:
-    items = [s.strip() for s in text.split(",") if s.strip()]
+    # a repeated item is the same runs asked twice: kept once, in the order first given
+    items = list(dict.fromkeys(s.strip() for s in text.split(",") if s.strip()))
     bad = [s for s in items if s not in allowed]
     if bad or not items:
         raise InputError(flag, text, f"a comma-separated subset of {','.join(allowed)}")
@@ -222,7 +235,7 @@ def _cmd_paper(a: argparse.Namespace) -> int:
 
     duration = a.duration or (QUICK if a.quick else 360.0)
     out = Path(a.out) if a.out else DEFAULT_OUT / ("paper-quick" if a.quick else "paper")
-    check_out_dir(out)
+    check_out_dir(out, files=("summary.csv", "report.md", "paper.rrd"))
     scenarios = batch.paper_matrix(
         duration, _subset("--trajectories", a.trajectories, batch.TRAJECTORIES),
         _subset("--controllers", a.controllers, batch.CONTROLLERS),
@@ -260,7 +273,7 @@ def _cmd_plan(a: argparse.Namespace) -> int:
     from wmr_mj.planning.plan_files import write_plan
 
     out = Path(a.out) if a.out else DEFAULT_OUT / "plan-roundabout"
-    check_out_dir(out)
+    check_out_dir(out, files=("path.csv", "plan.json", "plan.png"))
     env = Roundabout(side=a.side)
     result = plan(env, a.entry, a.exit, PlannerConfig(lane=a.lane, margin=a.margin),
                   start=a.start, goal=a.goal)
@@ -271,10 +284,23 @@ def _cmd_plan(a: argparse.Namespace) -> int:
     return 0
 
 
+# The first four bytes of a rerun recording: RRF2 for the current format, RRF0/RRF1 for older
+# ones (the viewer itself says when a recording's version is one it cannot read).
+RRD_MAGIC = (b"RRF0", b"RRF1", b"RRF2")
+
+
 def _cmd_replay(a: argparse.Namespace) -> int:
     path = Path(a.file)
     if not path.is_file() or path.suffix != ".rrd":
         raise InputError("FILE", a.file, "an existing .rrd file")
+    try:
+        with path.open("rb") as f:
+            magic = f.read(4)
+    except OSError as e:
+        raise InputError("FILE", a.file, f"a readable .rrd file ({e.strerror})") from None
+    if magic not in RRD_MAGIC:
+        raise InputError("FILE", a.file, "a rerun recording (its first bytes are RRF2, or "
+                         f"RRF0/RRF1 for older ones; this file starts with {magic!r})")
     import subprocess
 
     exe = Path(sys.executable).with_name("rerun")

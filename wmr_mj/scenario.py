@@ -28,6 +28,7 @@ from wmr_mj.errors import (
     MAX_SEED,
     MAX_STEPS,
     MIN_DT,
+    MIN_POSITIVE,
     InputError,
     check_magnitude,
     is_number,
@@ -186,8 +187,16 @@ def _choice(value: Any, key: str, allowed: tuple[str, ...]) -> None:
         raise InputError(key, value, f"one of {list(allowed)}")
 
 
-# Numbers bounded otherwise than by MAX_MAGNITUDE (every other number of a scenario is within it).
+def _zero_or_at_least(value: Any, key: str, lo: float, unit: str) -> None:
+    """A small positive value that divides (a time, a rate) is refused: 0 or at least lo."""
+    if 0 < value < lo:
+        raise InputError(key, value, f"0, or a number >= {lo:g} and <= {MAX_MAGNITUDE:g}{unit}")
+
+
+# Numbers bounded otherwise than by MAX_MAGNITUDE (every other number of a scenario is within it),
+# and numbers bounded more tightly by the module that owns them (with its own wording).
 _WIDER = {"seed": MAX_SEED, "divergence.max_error": MAX_DIVERGENCE_ERROR}
+_OWNED = {"controller.inertia.table_points", "controller.inertia.universe_points"}
 
 
 def _check_magnitudes(node: Any, key: str) -> None:
@@ -198,7 +207,7 @@ def _check_magnitudes(node: Any, key: str) -> None:
     elif isinstance(node, list):
         for v in node:
             _check_magnitudes(v, key)
-    elif is_number(node):
+    elif is_number(node) and key not in _OWNED:
         check_magnitude(key, node, _WIDER.get(key, MAX_MAGNITUDE))
 
 
@@ -238,6 +247,8 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
     if not isinstance(c["feedforward"], bool):
         raise InputError("controller.feedforward", c["feedforward"], "true or false")
     _number(sc, "controller.accel_filter_hz", 0.0, lo_open=False)
+    _zero_or_at_least(c["accel_filter_hz"], "controller.accel_filter_hz", MIN_POSITIVE,
+                      " Hz (0 = off)")
     _check_afc_loop(sc)
     dist = sc["disturbance"]
     _choice(dist["name"], "disturbance.name", DISTURBANCE_NAMES)
@@ -262,7 +273,11 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
         raise InputError("trajectory.name", traj.get("name"), "a built-in name or a .csv path")
     from wmr_mj.trajectories.registry import timing_of
 
-    timing_of(traj)  # period and speed: numbers >= 0, not both set (the rest is built later)
+    timing = timing_of(traj)  # period and speed: numbers >= 0, not both set (built later)
+    if timing is not None:
+        # a tiny period (or a huge speed, bounded below) divides into infinities
+        _zero_or_at_least(timing.period, "trajectory.period", MIN_DT, " s")
+        _zero_or_at_least(timing.speed, "trajectory.speed", MIN_POSITIVE, " m/s")
     robot = robot_params(sc["robot"])  # its own bounds, with the robot's own wording
     _check_magnitudes({k: v for k, v in sc.items() if k != "robot"}, "")
     make_inertia(c["inertia"], params=robot)

@@ -41,7 +41,7 @@ from typing import Any
 from wmr_mj.argtypes import positive_float, positive_int
 from wmr_mj.batch import terminate_pool
 from wmr_mj.dask_cluster import DEFAULT_TIMEOUT, close, connect
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_RUNS, MAX_SEED, InputError
 from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.files import check_out_dir
 from wmr_mj.pool import spawn_pool
@@ -121,8 +121,8 @@ def _round(v: float) -> float:
     return float(f"{v:.12g}")
 
 
-def parse_range(key: str, text: str) -> list[float] | None:
-    """`lo:hi:log:N` or `lo:hi:lin:N` as N floats, ends included; None if `text` is no range."""
+def _range_spec(key: str, text: str) -> tuple[str, float, float, int] | None:
+    """`lo:hi:log:N` or `lo:hi:lin:N` as (kind, lo, hi, N), checked; None if `text` is no range."""
     parts = text.split(":")
     if len(parts) != 4 or parts[2].strip() not in ("log", "lin"):
         return None
@@ -136,6 +136,10 @@ def parse_range(key: str, text: str) -> list[float] | None:
         raise InputError(f"--param {key}", text, allowed)
     if kind == "log" and not (lo > 0 and hi > 0):
         raise InputError(f"--param {key}", text, allowed)
+    return kind, lo, hi, n
+
+
+def _expand_range(kind: str, lo: float, hi: float, n: int) -> list[float]:
     if n == 1:
         return [float(lo)]
     if kind == "lin":
@@ -147,23 +151,67 @@ def parse_range(key: str, text: str) -> list[float] | None:
     return [_round(v) for v in vals]
 
 
-def parse_param(item: str) -> Axis:
-    """`KEY=V1,V2,...` (each value a TOML scalar or a range) as an Axis."""
+def parse_range(key: str, text: str) -> list[float] | None:
+    """`lo:hi:log:N` or `lo:hi:lin:N` as N floats, ends included; None if `text` is no range."""
+    spec = _range_spec(key, text)
+    return None if spec is None else _expand_range(*spec)
+
+
+def _canonical(v: Any) -> Any:
+    """A value as a run sees it: 1 and 1.0 are one number (the scenario holds either alike)."""
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    if isinstance(v, list):
+        return [_canonical(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _canonical(x) for k, x in v.items()}
+    return v
+
+
+def parse_param(item: str, max_values: int | None = None) -> Axis:
+    """`KEY=V1,V2,...` (each value a TOML scalar or a range) as an Axis.
+
+    With max_values, an axis of more values is refused from its text, before any range is
+    expanded (a sweep of more runs than that is refused anyway).
+    """
     key, sep, text = item.partition("=")
     key = key.strip()
     if not sep or not key or not re.fullmatch(r"[A-Za-z0-9_\-]+(\.[A-Za-z0-9_\-]+)*", key):
         raise InputError("--param", item, "KEY=V1,V2,... with a dotted scenario key")
-    values: list[Any] = []
+    specs: list[tuple[Any, ...]] = []  # (kind, lo, hi, n) for a range, (value,) otherwise
+    count = 0
     for part in _split_values(text):
         if not part:
             raise InputError(f"--param {key}", text, "a comma-separated list of values")
-        rng = parse_range(key, part)
-        values.extend(rng if rng is not None else [parse_scalar(part)])
-    canon = [json.dumps(v, sort_keys=True) for v in values]
+        rng = _range_spec(key, part)
+        specs.append(rng if rng is not None else (parse_scalar(part),))
+        count += rng[3] if rng is not None else 1
+    if max_values is not None and count > max_values:
+        raise InputError(f"--param {key}", f"{text} ({count} values)",
+                         f"at most {max_values} runs in all (--max-runs N allows more)")
+    values: list[Any] = []
+    for spec in specs:
+        values.extend(_expand_range(*spec) if len(spec) == 4 else spec)
+    canon = [json.dumps(_canonical(v), sort_keys=True) for v in values]
     if len(set(canon)) != len(canon):
-        # Two equal values would be two runs writing one folder.
-        raise InputError(f"--param {key}", text, "distinct values")
+        # Two equal values would be two identical runs writing one folder.
+        raise InputError(f"--param {key}", text, "distinct values (1 and 1.0 are one value)")
     return Axis(key, tuple(values))
+
+
+def count_runs(axes: Sequence[Axis], repeats: int) -> int:
+    """The number of runs of the grid, without making it."""
+    return math.prod(len(a.values) for a in axes) * repeats
+
+
+def check_run_count(axes: Sequence[Axis], repeats: int, max_runs: int = MAX_RUNS) -> int:
+    """The grid's run count, or InputError beyond max_runs (before any scenario is resolved)."""
+    n = count_runs(axes, repeats)
+    if n > max_runs:
+        sizes = " x ".join(str(len(a.values)) for a in axes)
+        raise InputError("sweep", f"{n} runs ({sizes} values, {repeats} repeat(s))",
+                         f"at most {max_runs} runs (--max-runs N allows more)")
+    return n
 
 
 def merge_axes(study_axes: Sequence[Axis], params: Sequence[Axis]) -> list[Axis]:
@@ -230,6 +278,10 @@ def plan_grid(axes: Sequence[Axis], config: str | Path | None = None,
     for combo in itertools.product(*(a.values for a in axes)):
         values = dict(zip(keys, combo, strict=True))
         sc0 = resolve(config, {**base, **values})
+        seed = int(sc0["seed"])
+        if seed + repeats - 1 > MAX_SEED:
+            raise InputError("--repeats", repeats, f"at most {MAX_SEED - seed + 1} from base seed "
+                             f"{seed} (the seeds base + 0 ... K-1 stay <= {MAX_SEED})")
         for r in range(repeats):
             sc = json.loads(json.dumps(sc0))  # a private copy, as plain JSON data
             sc["seed"] = int(sc0["seed"]) + r
@@ -607,6 +659,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"{', '.join(METRIC_KEYS)})")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=False,
                    help="write each run's run.rrd (default off: sweeps stay light)")
+    p.add_argument("--max-runs", type=positive_int("--max-runs"), default=MAX_RUNS,
+                   metavar="N", help=f"refuse a grid of more runs than N, counted before "
+                                     f"anything is resolved (default {MAX_RUNS})")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -618,12 +673,14 @@ def run(args: argparse.Namespace) -> int:
     metric = args.metric or (study.metric if study else DEFAULT_METRIC)
     if metric not in METRIC_KEYS:
         raise InputError("--metric", metric, f"one of {', '.join(METRIC_KEYS)}")
-    params = [parse_param(item) for item in args.param]
-    study_axes = [parse_param(a) for a in study.axes] if study else []
+    max_runs = args.max_runs
+    params = [parse_param(item, max_runs) for item in args.param]
+    study_axes = [parse_param(a, max_runs) for a in study.axes] if study else []
     axes = merge_axes(study_axes, params)
+    check_run_count(axes, args.repeats, max_runs)
     out = Path(args.out) if args.out else (
         DEFAULT_OUT.with_name(f"{DEFAULT_OUT.name}-{study.name}") if study else DEFAULT_OUT)
-    check_out_dir(out)
+    check_out_dir(out, files=("sweep.csv", "sweep.png", "study.md"))
     tasks = plan_grid(axes, args.config, study.base if study else None, args.repeats)
     n_comb = len(tasks) // args.repeats
     client = connect(args.scheduler, args.scheduler_timeout) if args.scheduler else None

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_MAGNITUDE, MAX_PROFILE_ROWS, MAX_STEPS, InputError, within
 from wmr_mj.params import RobotParams
 from wmr_mj.plants.analytic import AnalyticPlant
 from wmr_mj.plants.mujoco_plant import MujocoPlant
@@ -39,37 +39,24 @@ PROFILES: dict[str, TorqueProfile] = {
 # against the angle turned; every other profile on position against the distance travelled.
 JUDGED_ON: dict[str, str] = {"spin": "heading"}
 PROFILE_DURATION = 20.0
+_FIELD = "profile"
 
 
 def load_profile_csv(path: str | Path) -> tuple[TorqueProfile, float]:
     """A CSV of `t,tau_r,tau_l`, each row held until the next; the run lasts to the last t."""
     path = Path(path)
-    field = "profile"
     try:
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
-    except OSError as e:
-        raise InputError(field, str(path), f"a readable CSV file ({e.strerror})") from None
-    if not rows or [c.strip() for c in rows[0]] != ["t", "tau_r", "tau_l"]:
-        raise InputError(field, str(path), "a CSV whose header is exactly t,tau_r,tau_l")
-    data = []
-    for i, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
-        if len(row) != 3:
-            raise InputError(field, f"{path}:{i}", "3 columns t,tau_r,tau_l")
-        try:
-            vals = [float(c) for c in row]
-        except ValueError:
-            raise InputError(field, f"{path}:{i}: {row}", "numbers") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise InputError(field, f"{path}:{i}: {row}", "finite numbers")
-        data.append(vals)
+        with open(path, newline="", encoding="utf-8") as f:
+            # read as it parses: a file too long, or not text, is refused at its first bad line
+            data = _parse_profile(path, csv.reader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        why = e.strerror if isinstance(e, OSError) else f"{type(e).__name__}: {e}"
+        raise InputError(_FIELD, str(path), f"a readable UTF-8 CSV file ({why})") from None
     if len(data) < 2:
-        raise InputError(field, str(path), "at least 2 data rows")
+        raise InputError(_FIELD, str(path), "at least 2 data rows")
     arr = np.array(data)
     if np.any(np.diff(arr[:, 0]) <= 0) or arr[0, 0] < 0:
-        raise InputError(field, str(path), "t starting at >= 0 and strictly increasing")
+        raise InputError(_FIELD, str(path), "t starting at >= 0 and strictly increasing")
     ts, tr, tl = arr[:, 0].tolist(), arr[:, 1].tolist(), arr[:, 2].tolist()
 
     def profile(t: float) -> tuple[float, float]:
@@ -77,6 +64,30 @@ def load_profile_csv(path: str | Path) -> tuple[TorqueProfile, float]:
         return tr[i], tl[i]
 
     return profile, float(arr[-1, 0])
+
+
+def _parse_profile(path: Path, rows: Iterator[list[str]]) -> list[list[float]]:
+    header = next(rows, None)
+    if header is None or [c.strip() for c in header] != ["t", "tau_r", "tau_l"]:
+        raise InputError(_FIELD, str(path), "a CSV whose header is exactly t,tau_r,tau_l")
+    data = []
+    for i, row in enumerate(rows, start=2):
+        if not row:
+            continue
+        if len(data) == MAX_PROFILE_ROWS:
+            raise InputError(_FIELD, f"{path}: more than {MAX_PROFILE_ROWS} rows",
+                             f"at most {MAX_PROFILE_ROWS} rows")
+        if len(row) != 3:
+            raise InputError(_FIELD, f"{path}:{i}", "3 columns t,tau_r,tau_l")
+        try:
+            vals = [float(c) for c in row]
+        except ValueError:
+            raise InputError(_FIELD, f"{path}:{i}: {row}", "numbers") from None
+        if not all(within(v) for v in vals):
+            raise InputError(_FIELD, f"{path}:{i}: {row}",
+                             f"finite numbers within ±{MAX_MAGNITUDE:g} (s, N m)")
+        data.append(vals)
+    return data
 
 
 @dataclass
@@ -90,19 +101,30 @@ class Agreement:
     max_heading_deviation: float
     tol: float
     judged_on: str = "position"
+    # Time of the first step at which a plant's pose was not finite (the run stops there; its
+    # deviations are then no result and read null in the JSON).
+    non_finite_at: float | None = None
 
     @property
     def ok(self) -> bool:
+        if self.non_finite_at is not None:
+            return False
         if self.judged_on == "heading":
             return self.max_heading_deviation <= self.tol * self.angle_turned
         return self.max_deviation <= self.tol * self.distance
 
     def to_json(self) -> dict[str, Any]:
-        return {"profile": self.profile, "duration": self.duration, "plants": self.plants,
-                "distance": self.distance, "max_deviation": self.max_deviation,
-                "angle_turned": self.angle_turned,
-                "max_heading_deviation": self.max_heading_deviation,
-                "tol": self.tol, "judged_on": self.judged_on, "ok": self.ok}
+        from wmr_mj.outputs.files import json_safe
+
+        figures = {"distance": self.distance, "max_deviation": self.max_deviation,
+                   "angle_turned": self.angle_turned,
+                   "max_heading_deviation": self.max_heading_deviation}
+        if self.non_finite_at is not None:
+            figures = dict.fromkeys(figures)
+        return json_safe({"profile": self.profile, "duration": self.duration,
+                          "plants": self.plants, **figures, "tol": self.tol,
+                          "judged_on": self.judged_on, "ok": self.ok,
+                          "non_finite_at": self.non_finite_at})
 
 
 def run_validation(params: RobotParams, profile: str, duration: float | None = None,
@@ -113,7 +135,17 @@ def run_validation(params: RobotParams, profile: str, duration: float | None = N
         torque, default_duration = load_profile_csv(profile)
     else:
         raise InputError("--profile", profile, f"one of {sorted(PROFILES)} or a .csv file")
-    duration = default_duration if duration is None else duration
+    if duration is None:
+        duration, field = default_duration, _FIELD
+        value: Any = f"{profile} (last t = {duration:g} s)"
+    else:
+        field, value = "--duration", duration
+    steps = duration / dt
+    if not 0 < steps <= MAX_STEPS:
+        raise InputError(field, value, f"a duration of at most {MAX_STEPS:g} steps of {dt:g} s")
+    if abs(steps - round(steps)) > 1e-9 * steps:
+        # a rounded step count would run another duration than the one reported
+        raise InputError(field, value, f"a duration of a whole number of {dt:g} s steps")
     plants = (MujocoPlant(params, dt=dt), AnalyticPlant(params, dt=dt))
     mj, an = plants
     # From rest, a real castor has already turned the way it is about to roll: align it with the
@@ -127,13 +159,19 @@ def run_validation(params: RobotParams, profile: str, duration: float | None = N
     n = int(round(duration / dt))
     dist = dev = hdev = 0.0
     px, py = an.obs.x, an.obs.y
+    non_finite_at = None
     for k in range(n):
         tr, tl = torque(k * dt)
         mj.step(tr, tl, 0.0, 0.0)
         an.step(tr, tl, 0.0, 0.0)
         a, b = mj.obs, an.obs
-        dev = max(dev, math.hypot(a.x - b.x, a.y - b.y))
-        hdev = max(hdev, abs(a.phi - b.phi))
+        d, h = math.hypot(a.x - b.x, a.y - b.y), abs(a.phi - b.phi)
+        if not (math.isfinite(d) and math.isfinite(h)):
+            # max() would drop a NaN and report the deviation before it as the result
+            non_finite_at = (k + 1) * dt
+            break
+        dev = max(dev, d)
+        hdev = max(hdev, h)
         dist += math.hypot(b.x - px, b.y - py)
         px, py = b.x, b.y
     states = {}
@@ -144,4 +182,4 @@ def run_validation(params: RobotParams, profile: str, duration: float | None = N
         if plant.health():
             states[plant.name]["health"] = plant.health()
     return Agreement(profile, duration, states, dist, dev, abs(an.obs.phi), hdev, tol,
-                     JUDGED_ON.get(profile, "position"))
+                     JUDGED_ON.get(profile, "position"), non_finite_at)

@@ -10,15 +10,18 @@ import contextlib
 import json
 import math
 import os
-from collections.abc import Iterator
+import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 
-def check_out_dir(out: str | os.PathLike[str], field: str = "--out") -> None:
-    """Refuse an output folder that cannot be made, before any work starts (InputError)."""
+def check_out_dir(out: str | os.PathLike[str], field: str = "--out",
+                  files: Iterable[str] = ()) -> None:
+    """Refuse an output folder that cannot be made, or where one of `files` (names inside it)
+    is a folder, before any work starts (InputError)."""
     from wmr_mj.errors import InputError
 
     out = Path(out)
@@ -29,6 +32,17 @@ def check_out_dir(out: str | os.PathLike[str], field: str = "--out") -> None:
         raise InputError(field, str(out), f"a folder ({probe} is a file in the way)")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise InputError(field, str(out), f"a writable folder ({probe} is not writable)")
+    # Make (and remove) a folder there: some places pass the access check and take no folder
+    # (/proc, a read-only mount seen by root).
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".wmr-mj-probe-", dir=probe))
+    except OSError as e:
+        raise InputError(field, str(out), f"a folder that can be made ({probe}: "
+                         f"{e.strerror or e})") from None
+    for name in files:
+        if (out / name).is_dir():
+            raise InputError(field, str(out), f"a folder where {name} can be written "
+                             f"({out / name} is a folder)")
 
 
 @contextlib.contextmanager

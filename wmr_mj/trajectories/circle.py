@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from wmr_mj.errors import InputError
+from wmr_mj.errors import MAX_MAGNITUDE, MIN_POSITIVE, InputError, within
 from wmr_mj.trajectories.base import PAPER_PERIOD, Timing, heading_columns, period_seconds
 
 
@@ -69,25 +69,28 @@ def _is_number(value: Any) -> bool:
 
 
 def check_finite(field: str, value: Any) -> float:
-    """Return value as a float, or raise InputError unless it is a finite number."""
-    if not _is_number(value) or not math.isfinite(float(value)):
-        raise InputError(field, value, "a finite number")
+    """Return value as a float, or raise InputError unless it is a finite number within
+    ±MAX_MAGNITUDE."""
+    if not _is_number(value) or not within(float(value)):
+        raise InputError(field, value, f"a finite number within ±{MAX_MAGNITUDE:g}")
     return float(value)
 
 
 def check_positive(field: str, value: Any) -> float:
-    """Return value as a float, or raise InputError unless it is a finite number > 0."""
-    if not _is_number(value) or not math.isfinite(float(value)) or float(value) <= 0.0:
-        raise InputError(field, value, "a finite number > 0")
+    """Return value as a float, or raise InputError unless it is a number in
+    [MIN_POSITIVE, MAX_MAGNITUDE] (a length or a time: smaller ones divide into infinities)."""
+    if not _is_number(value) or not within(float(value)) or float(value) < MIN_POSITIVE:
+        raise InputError(field, value,
+                         f"a number >= {MIN_POSITIVE:g} and <= {MAX_MAGNITUDE:g}")
     return float(value)
 
 
 def check_point(field: str, value: Any) -> tuple[float, float]:
     """Return value as an (x, y) pair of floats, or raise InputError."""
-    allowed = "a pair of finite numbers [x, y] (metres)"
+    allowed = f"a pair of numbers [x, y] within ±{MAX_MAGNITUDE:g} (metres)"
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
         raise InputError(field, value, allowed)
-    if len(value) != 2 or not all(_is_number(v) and math.isfinite(float(v)) for v in value):
+    if len(value) != 2 or not all(_is_number(v) and within(float(v)) for v in value):
         raise InputError(field, value, allowed)
     return float(value[0]), float(value[1])
 
