@@ -17,7 +17,7 @@ from wmr_mj.cli import RRD_MAGIC, main
 from wmr_mj.errors import MAX_RUNS, MAX_WAYPOINTS
 from wmr_mj.sweep import parse_param
 from wmr_mj.trajectories.csvfile import load_csv_reference
-from wmr_mj.trajectories.spline import WaypointSpline, _clamped_spline
+from wmr_mj.trajectories.spline import WaypointSpline, _clamped_spline, _periodic_spline
 
 PY = [sys.executable, "-m", "wmr_mj.cli"]
 SHORT = ["--plant", "analytic", "--duration", "0.1", "--no-rerun"]
@@ -192,7 +192,7 @@ def test_spline_memory_at_the_waypoint_bound(tmp_path):
     np.savetxt(f, _wavy(MAX_WAYPOINTS), delimiter=",", header="x,y", comments="", fmt="%.6f")
     tracemalloc.start()
     try:
-        ref = load_csv_reference(f, 360.0)
+        ref = load_csv_reference(f)
         kept, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -202,26 +202,40 @@ def test_spline_memory_at_the_waypoint_bound(tmp_path):
     assert np.isfinite(ref.tabulate(np.linspace(0.0, 360.0, 1001))).all()
 
 
-def test_spline_memory_grows_linearly():
+def _loop(n: int) -> np.ndarray:
+    th = np.linspace(0.0, 2.0 * np.pi, n)
+    r = 1000.0 + 5.0 * np.sin(7.0 * th)
+    pts = np.column_stack([r * np.cos(th), r * np.sin(th)])
+    pts[-1] = pts[0]
+    return pts
+
+
+@pytest.mark.parametrize("shape", [_wavy, _loop], ids=["open", "closed"])
+def test_spline_memory_grows_linearly(shape):
     peaks = []
-    for n in (10_000, 40_000):
+    for n in (5_000, 20_000):
         tracemalloc.start()
         try:
-            WaypointSpline(_wavy(n), 360.0)
+            WaypointSpline(shape(n))
             peaks.append(tracemalloc.get_traced_memory()[1])
         finally:
             tracemalloc.stop()
-    per_waypoint = (peaks[1] - peaks[0]) / 30_000
-    assert per_waypoint < 3500, per_waypoint
+    per_waypoint = (peaks[1] - peaks[0]) / 15_000
+    assert per_waypoint < 3500, per_waypoint  # scipy's CubicSpline alone needs 4.4 (open) / 5.7
 
 
-def test_the_inverse_spline_is_cubicsplines_own():
-    rng = np.random.default_rng(0)
-    x = np.cumsum(rng.uniform(0.01, 1.0, 500))
-    y = np.cumsum(rng.uniform(0.01, 1.0, 500))
-    ours = _clamped_spline(x, y, 0.7, 1.3)
-    theirs = CubicSpline(x, y, bc_type=((1, 0.7), (1, 1.3)))
-    np.testing.assert_allclose(ours.c, theirs.c, rtol=1e-13, atol=1e-13)
-    t = np.linspace(x[0], x[-1], 2001)
-    for nu in (0, 1, 2):
-        np.testing.assert_allclose(ours(t, nu), theirs(t, nu), rtol=1e-12, atol=1e-12)
+@pytest.mark.parametrize("n", [4, 5, 500])
+def test_the_inverse_splines_are_cubicsplines_own(n):
+    rng = np.random.default_rng(n)
+    x = np.cumsum(rng.uniform(0.01, 1.0, n))
+    y = np.cumsum(rng.uniform(0.01, 1.0, n))
+    yp = rng.normal(size=n)
+    yp[-1] = yp[0]
+    t = np.linspace(x[0] - 1.0, x[-1] + 1.0, 2001)  # with extrapolation (periodic: wrapped)
+    for ours, theirs in ((_clamped_spline(x, y, 0.7, 1.3),
+                          CubicSpline(x, y, bc_type=((1, 0.7), (1, 1.3)))),
+                         (_periodic_spline(x, yp), CubicSpline(x, yp, bc_type="periodic"))):
+        # the same operations: equal to the last bit with this scipy, to rounding with another
+        np.testing.assert_allclose(ours.c, theirs.c, rtol=1e-13, atol=1e-13)
+        for nu in (0, 1, 2):
+            np.testing.assert_allclose(ours(t, nu), theirs(t, nu), rtol=1e-12, atol=1e-12)

@@ -243,7 +243,7 @@ class _PeriodicInverse:
         self._k = float(tau_edges[-1] / s_edges[-1])
         g = tau_edges - self._k * s_edges
         g[-1] = g[0]  # both 0 but for rounding; the periodic fit needs them equal
-        self._g = CubicSpline(s_edges, g, bc_type="periodic")
+        self._g = _periodic_spline(s_edges, g)
 
     def __call__(self, s: np.ndarray, nu: int = 0) -> np.ndarray:
         out = self._g(s, nu)
@@ -357,9 +357,54 @@ def _clamped_spline(x: np.ndarray, y: np.ndarray, slope0: float, slope1: float) 
     if info != 0:
         raise np.linalg.LinAlgError("singular arc-length table")
     del lower, diag, upper, rhs  # solved in place: m is rhs
-    # the Hermite form of CubicHermiteSpline: t = (m0 + m1 - 2 slope) / dx, then
-    # c = [t / dx, (slope - m0) / dx - t, m0, y0]
-    c = np.empty((4, n - 1))
+    return PPoly(_hermite_coefficients(y, dx, slope, m), x)
+
+
+def _periodic_spline(x: np.ndarray, y: np.ndarray) -> PPoly:
+    """CubicSpline(x, y, bc_type="periodic") for 1-D data (y[0] == y[-1], at least 4 points), in
+    about half the memory: scipy's own reduction of the cyclic system to two tridiagonal solves
+    of one matrix (here one gtsv call with two right-hand sides), then the same formulas."""
+    n = len(x)
+    dx = np.diff(x)
+    slope = np.diff(y)
+    slope /= dx
+    # rows 0 .. n-3 of the cyclic system in slopes m_0 .. m_{n-2} (m_{n-1} = m_0), the last
+    # unknown m_{n-2} eliminated as scipy does
+    lower, diag, upper = dx[1:n - 2].copy(), np.empty(n - 2), np.empty(n - 3)
+    diag[0] = 2 * (dx[-1] + dx[0])
+    diag[1:] = dx[:n - 3] + dx[1:n - 2]
+    diag[1:] *= 2
+    upper[0], upper[1:] = dx[-1], dx[:n - 4]
+    rhs = np.zeros((n - 2, 2), order="F")
+    rhs[1:, 0] = dx[1:n - 2] * slope[:n - 3]
+    rhs[1:, 0] += dx[:n - 3] * slope[1:n - 2]
+    rhs[1:, 0] *= 3
+    rhs[0, 0] = 3 * (dx[0] * slope[-1] + dx[-1] * slope[0])
+    rhs[0, 1], rhs[-1, 1] = -dx[0], -dx[-3]
+    last = 3 * (dx[-1] * slope[-2] + dx[-2] * slope[-1])
+    gtsv = get_lapack_funcs("gtsv", (diag, rhs))
+    both, info = gtsv(lower, diag, upper, rhs, True, True, True, True)[3:]
+    if info != 0:
+        raise np.linalg.LinAlgError("singular arc-length table")
+    del lower, diag, upper, rhs
+    s1, s2 = both[:, 0], both[:, 1]
+    m_last = ((last - dx[-2] * s1[0] - dx[-1] * s1[-1])
+              / (2 * (dx[-1] + dx[-2]) + dx[-2] * s2[0] + dx[-1] * s2[-1]))
+    m = np.empty(n)
+    np.multiply(s2, m_last, out=m[:-2])
+    m[:-2] += s1
+    m[-2] = m_last
+    m[-1] = m[0]
+    del both, s1, s2
+    return PPoly(_hermite_coefficients(y, dx, slope, m), x, extrapolate="periodic")
+
+
+def _hermite_coefficients(y: np.ndarray, dx: np.ndarray, slope: np.ndarray,
+                          m: np.ndarray) -> np.ndarray:
+    """CubicHermiteSpline's coefficients from the values, steps, chord slopes and end slopes of
+    every interval: t = (m0 + m1 - 2 slope) / dx, c = [t / dx, (slope - m0) / dx - t, m0, y0],
+    computed with the same operations in place of its temporaries."""
+    c = np.empty((4, len(dx)))
     np.add(m[:-1], m[1:], out=c[1])
     c[1] -= 2 * slope
     c[1] /= dx
@@ -369,7 +414,7 @@ def _clamped_spline(x: np.ndarray, y: np.ndarray, slope0: float, slope1: float) 
     np.subtract(c[2], c[1], out=c[1])
     c[2] = m[:-1]
     c[3] = y[:-1]
-    return PPoly(c, x)
+    return c
 
 
 def _drop_duplicates(pts: np.ndarray) -> np.ndarray:
