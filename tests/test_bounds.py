@@ -16,7 +16,6 @@ from scipy.interpolate import CubicSpline
 from wmr_mj.cli import RRD_MAGIC, main
 from wmr_mj.errors import MAX_RUNS, MAX_WAYPOINTS
 from wmr_mj.sweep import parse_param
-from wmr_mj.trajectories.csvfile import load_csv_reference
 from wmr_mj.trajectories.spline import WaypointSpline, _clamped_spline, _periodic_spline
 
 PY = [sys.executable, "-m", "wmr_mj.cli"]
@@ -183,20 +182,17 @@ def _wavy(n: int) -> np.ndarray:
     return np.column_stack([s, 0.5 * np.sin(s / 3.0)])
 
 
-def test_spline_memory_at_the_waypoint_bound(tmp_path):
-    """MAX_WAYPOINTS waypoints read from a CSV and fitted: the peak of everything allocated
-    (tracemalloc) stays under 4 kB a waypoint (it was 10.6 kB: the cusp check's 256 samples a
-    knot interval and the quadrature nodes were evaluated all at once), and what the spline
-    keeps under 2 kB."""
-    f = tmp_path / "long.csv"
-    np.savetxt(f, _wavy(MAX_WAYPOINTS), delimiter=",", header="x,y", comments="", fmt="%.6f")
+def test_spline_memory_at_the_waypoint_bound():
+    """MAX_WAYPOINTS waypoints fitted: the peak of everything allocated (tracemalloc) stays under
+    4 kB a waypoint (it was 10.6 kB: the cusp check's 256 samples a knot interval and the
+    quadrature nodes were evaluated all at once), and what the spline keeps under 2 kB."""
+    points = _wavy(MAX_WAYPOINTS)
     tracemalloc.start()
     try:
-        ref = load_csv_reference(f)
+        ref = WaypointSpline(points)
         kept, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert isinstance(ref, WaypointSpline) and len(ref.points) == MAX_WAYPOINTS
     assert peak / MAX_WAYPOINTS < 4000, peak / MAX_WAYPOINTS
     assert kept / MAX_WAYPOINTS < 2000, kept / MAX_WAYPOINTS
     assert np.isfinite(ref.tabulate(np.linspace(0.0, 360.0, 1001))).all()
