@@ -2,29 +2,30 @@
 
 import json
 
-import numpy as np
-
 from wmr_mj.batch import completed
+from wmr_mj.outputs.completeness import seal
+from wmr_mj.runner import run_scenario
 from wmr_mj.scenario import resolve
 
 
 def _finished(run_dir, sc) -> None:
-    run_dir.mkdir()
-    np.savez(run_dir / "timeseries.npz", t=np.zeros(3))
-    (run_dir / "metrics.json").write_text(json.dumps({"status": "ok", "scenario": sc}))
+    run_scenario(sc, run_dir, rerun=False, progress=False)
 
 
 def test_a_folder_written_at_another_timeseries_rate_is_run_again(tmp_path):
-    sc = resolve(overrides={"plant": "analytic", "duration": 1.0})
+    sc = resolve(overrides={"plant": "analytic", "duration": 0.1})
     _finished(tmp_path / "same", sc)
-    assert completed(tmp_path / "same", sc) is not None
-    full = resolve(overrides={"plant": "analytic", "duration": 1.0, "output.timeseries_hz": 0})
-    assert completed(tmp_path / "same", full) is None
+    assert completed(tmp_path / "same", sc, rerun=False) is not None
+    full = resolve(overrides={"plant": "analytic", "duration": 0.1, "output.timeseries_hz": 0})
+    assert completed(tmp_path / "same", full, rerun=False) is None
     # Written before output.timeseries_hz existed: a full-rate file, not what is asked for now.
-    old = json.loads(json.dumps(sc))
-    del old["output"]
-    _finished(tmp_path / "old", old)
-    assert completed(tmp_path / "old", sc) is None
+    # (Re-sealed, so that the scenario is the only thing that differs.)
+    _finished(tmp_path / "old", sc)
+    m = tmp_path / "old" / "metrics.json"
+    doc = json.loads(m.read_text())
+    del doc["scenario"]["output"]
+    m.write_text(json.dumps(seal(doc)))
+    assert completed(tmp_path / "old", sc, rerun=False) is None
 
 
 def test_longer_runs_are_scheduled_first():

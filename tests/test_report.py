@@ -1,8 +1,11 @@
-"""The report reads each run's timeseries.npz at the file's own rate."""
+"""The report reads each run's timeseries.npz at the file's own rate, and only once it matches
+the sha256 its metrics.json records."""
 
 import numpy as np
 import pytest
 
+from wmr_mj.outputs.completeness import Incomplete, seal
+from wmr_mj.outputs.files import atomic_savez, atomic_write_json
 from wmr_mj.outputs.report import load_decimated
 
 
@@ -12,7 +15,19 @@ def _write(path, dt: float, n: int, meta: bool) -> None:
     if meta:
         arrays |= {"dt": np.float64(dt), "stride": np.int64(round(dt / 1e-3))}
     path.mkdir()
-    np.savez(path / "timeseries.npz", **arrays)
+    d = atomic_savez(path / "timeseries.npz", **arrays)
+    atomic_write_json(path / "metrics.json",
+                      seal({"status": "ok", "files": {"timeseries.npz": d}}))
+
+
+def test_a_damaged_timeseries_is_not_read(tmp_path):
+    run = tmp_path / "r"
+    _write(run, 1e-2, 101, True)
+    assert len(load_decimated(run)["t"]) > 0
+    npz = run / "timeseries.npz"
+    npz.write_bytes(npz.read_bytes()[:-100])
+    with pytest.raises(Incomplete, match="sha256"):
+        load_decimated(run)
 
 
 @pytest.mark.parametrize("dt,meta,every", [

@@ -1,22 +1,26 @@
-"""The friction-limit study: its net wheel torque (from the full-rate metrics, not the npz) and
-the slip onset it measures against the feasible disturbance's bound."""
+"""The friction-limit study: its net wheel torque (from the full-rate metrics, not the npz, and
+only from files that pass their checksums) and the slip onset it measures against the feasible
+disturbance's bound."""
 
 import json
 
 import numpy as np
 import pytest
 
+from wmr_mj.outputs.completeness import seal
+from wmr_mj.outputs.files import atomic_savez
 from wmr_mj.studies import _net_torque_stats
 
 
 def _folder(path, metrics: dict | None, torque: np.ndarray, stride: int | None):
     path.mkdir()
-    if metrics is not None:
-        (path / "metrics.json").write_text(json.dumps({"status": "ok", "metrics": metrics}))
     arrays = {"torque": torque, "disturbance": np.zeros_like(torque)}
     if stride is not None:
         arrays |= {"stride": np.int64(stride), "dt": np.float64(stride * 1e-3)}
-    np.savez(path / "timeseries.npz", **arrays)
+    d = atomic_savez(path / "timeseries.npz", **arrays)
+    if metrics is not None:
+        (path / "metrics.json").write_text(json.dumps(seal(
+            {"status": "ok", "metrics": metrics, "files": {"timeseries.npz": d}})))
 
 
 def test_net_torque_comes_from_metrics_json(tmp_path):
@@ -24,6 +28,10 @@ def test_net_torque_comes_from_metrics_json(tmp_path):
     _folder(tmp_path / "a", {"net_torque_p99": 3.0, "net_torque_max": 9.0},
             np.ones((10, 2)), stride=10)
     assert _net_torque_stats(tmp_path / "a") == (3.0, 9.0)
+    # Edited by hand: no number rather than the edit.
+    m = tmp_path / "a" / "metrics.json"
+    m.write_text(m.read_text().replace("9.0", "1.0"))
+    assert _net_torque_stats(tmp_path / "a") is None
 
 
 def test_older_full_rate_folder_is_read_from_its_npz(tmp_path):

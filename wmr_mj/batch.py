@@ -1,14 +1,14 @@
 """Many scenarios: the paper matrix of Sec. 4, on a process pool, resumable.
 
-Each run writes its own sub-folder exactly as `wmr-mj run` does; a run whose metrics.json exists,
-is complete and holds the same resolved scenario is not run again.
+Each run writes its own sub-folder exactly as `wmr-mj run` does; a run whose folder passes the
+completeness check for the same resolved scenario (outputs/completeness.py: every file present,
+parsing and matching the sha256 its metrics.json records) is not run again; any other is redone.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import itertools
-import json
 import os
 import sys
 import time
@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from wmr_mj.metrics import METRIC_KEYS
+from wmr_mj.outputs.completeness import check_run
+from wmr_mj.outputs.folder import FolderLock
 from wmr_mj.pool import spawn_pool
 from wmr_mj.scenario import label, resolve
 
@@ -45,20 +47,11 @@ def paper_matrix(duration: float, trajectories: Sequence[str] = TRAJECTORIES,
     return out
 
 
-def _same_scenario(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
-
-
-def completed(run_dir: Path, sc: dict[str, Any]) -> dict[str, Any] | None:
-    """The stored result of a finished run of exactly this scenario, or None."""
-    try:
-        doc = json.loads((run_dir / "metrics.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if doc.get("status") not in ("ok", "diverged") or not (run_dir / "timeseries.npz").exists():
-        return None
-    stored = json.loads(json.dumps(sc))  # tuples -> lists, as the file has them
-    return doc if _same_scenario(doc.get("scenario", {}), stored) else None
+def completed(run_dir: Path, sc: dict[str, Any], *, rerun: bool = True, video: bool = False
+              ) -> dict[str, Any] | None:
+    """The stored result of a finished run of exactly this scenario whose every file passes the
+    completeness check (outputs/completeness.py), or None."""
+    return check_run(run_dir, sc, rerun=rerun, video=video).doc
 
 
 def _run_one(sc: dict[str, Any], run_dir: str) -> dict[str, Any]:
@@ -89,25 +82,42 @@ def expected_cost(sc: dict[str, Any]) -> float:
 def run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int,
               report: Callable[[int, int, str, dict[str, Any] | None], None] | None = None
               ) -> list[dict[str, Any]]:
-    """Run every scenario into out/<label>/, skipping finished ones; return the summary rows in
-    the order of `scenarios`. A run that diverges is a row like any other."""
+    """Run every scenario into out/<label>/, skipping complete ones; return the summary rows in
+    the order of `scenarios`. A run that diverges is a row like any other. `out` is held for the
+    whole batch (outputs/folder.py)."""
+    with FolderLock(out):
+        return _run_batch(scenarios, out, jobs, report)
+
+
+def _run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int,
+               report: Callable[[int, int, str, dict[str, Any] | None], None] | None
+               ) -> list[dict[str, Any]]:
     rows: list[dict[str, Any] | None] = [None] * len(scenarios)
     todo = []
+    redo = []
     for i, sc in enumerate(scenarios):
-        doc = completed(out / label(sc), sc)
+        doc, problem = check_run(out / label(sc), sc, rerun=True)
         if doc is not None:
             rows[i] = summary_row(sc, doc)
         else:
             todo.append(i)
+            if (out / label(sc) / "metrics.json").exists():
+                redo.append(f"{label(sc)} ({problem})")
     done = len(scenarios) - len(todo)
     if report:
         report(done, len(scenarios), f"{done} already complete", None)
+        for what in redo:
+            report(done, len(scenarios), f"redoing {what}", None)
     if jobs <= 1 or len(todo) <= 1:
         for i in todo:
             sc = scenarios[i]
             if report:
                 report(done, len(scenarios), f"running {label(sc)}", None)
-            rows[i] = summary_row(sc, _run_one(sc, str(out / label(sc))))
+            doc = _run_one(sc, str(out / label(sc)))
+            if doc["status"] == "interrupted":
+                # The loop took the Ctrl-C or SIGTERM: stop the batch, not only this run.
+                raise KeyboardInterrupt
+            rows[i] = summary_row(sc, doc)
             done += 1
             if report:
                 report(done, len(scenarios), label(sc), rows[i])
@@ -120,7 +130,10 @@ def run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int,
                        for i in sorted(todo, key=lambda i: -expected_cost(scenarios[i]))}
             for fut in cf.as_completed(futures):
                 i = futures[fut]
-                rows[i] = summary_row(scenarios[i], fut.result())
+                doc = fut.result()
+                if doc["status"] == "interrupted":  # its worker took a SIGINT or SIGTERM
+                    raise KeyboardInterrupt
+                rows[i] = summary_row(scenarios[i], doc)
                 done += 1
                 if report:
                     report(done, len(scenarios), label(scenarios[i]), rows[i])

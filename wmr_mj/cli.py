@@ -1,7 +1,8 @@
 """The `wmr-mj` command (contract: docs/interface.md). Parses, validates, calls down, prints.
 
-Exit status: 0 success; 1 the job ran but failed its own check; 2 bad input, with one line on
-stderr naming what is wrong and what is allowed.
+Exit status: 0 success; 1 the job ran but failed its own check, or an output could not be written
+(one line naming the file and the OS error); 2 bad input, with one line on stderr naming what is
+wrong and what is allowed.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from wmr_mj.argtypes import positive_int
-from wmr_mj.errors import InputError
+from wmr_mj.errors import InputError, OutputError
 from wmr_mj.gl import prepare_environment, require_offscreen_rendering
 from wmr_mj.outputs.files import check_out_dir
+from wmr_mj.outputs.folder import hold, release_all
 
 DEFAULT_OUT = Path("recordings")
 
@@ -223,6 +225,7 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     duration = a.duration or (QUICK if a.quick else 360.0)
     out = Path(a.out) if a.out else DEFAULT_OUT / ("paper-quick" if a.quick else "paper")
     check_out_dir(out)
+    hold(out)  # one paper command per folder at a time; released when the command returns
     scenarios = batch.paper_matrix(
         duration, _subset("--trajectories", a.trajectories, batch.TRAJECTORIES),
         _subset("--controllers", a.controllers, batch.CONTROLLERS),
@@ -297,9 +300,14 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as e:
         print(f"wmr-mj: {e}", file=sys.stderr)
         return 2
+    except OutputError as e:  # a full disk, a folder where a file must go, no permission
+        print(f"wmr-mj: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("wmr-mj: interrupted", file=sys.stderr)
         return 130
+    finally:
+        release_all()
 
 
 if __name__ == "__main__":

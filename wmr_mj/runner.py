@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -13,9 +14,18 @@ import numpy as np
 
 from wmr_mj import __version__
 from wmr_mj.build import build
+from wmr_mj.errors import OutputError
 from wmr_mj.loop import LoopResult, run_loop
 from wmr_mj.metrics import compute_metrics
-from wmr_mj.outputs.files import atomic_savez, atomic_write_json, atomic_write_text
+from wmr_mj.outputs.completeness import METRICS, RECORDING, SCENARIO, TIMESERIES, VIDEO, seal
+from wmr_mj.outputs.files import (
+    atomic_savez,
+    atomic_write_json,
+    atomic_write_text,
+    file_digest,
+    json_text,
+)
+from wmr_mj.outputs.folder import FolderLock, clear_run_files
 from wmr_mj.outputs.recording import RECORDING_HZ, stride_for
 from wmr_mj.scenario import to_toml
 from wmr_mj.trajectories.registry import timing_summary
@@ -89,13 +99,31 @@ class Progress:
 
 def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
                  video: bool = False, progress: bool | None = None) -> dict[str, Any]:
-    """Run one resolved scenario; write its files into `out` (None: write nothing)."""
+    """Run one resolved scenario; write its files into `out` (None: write nothing).
+
+    `out` is held for the whole run (outputs/folder.py: a second live writer is refused with an
+    InputError) and first cleared of every output of an earlier run. An OSError while writing
+    is an OutputError; metrics.json, written last, lists every file with its sha256
+    (outputs/completeness.py)."""
+    if out is None:
+        return _run(sc, None, rerun=rerun, video=video, progress=progress)
+    with FolderLock(out):
+        clear_run_files(out)
+        return _run(sc, Path(out), rerun=rerun, video=video, progress=progress)
+
+
+def _write_metrics(out: Path, result: dict[str, Any], files: dict[str, Any]) -> None:
+    """metrics.json, sealed with its checksum; `result` gets the same `files` and `checksum`."""
+    result["files"] = files
+    doc = seal(json.loads(json_text(result)))
+    result["checksum"] = doc["checksum"]
+    atomic_write_json(out / METRICS, doc)
+
+
+def _run(sc: dict[str, Any], out: Path | None, *, rerun: bool, video: bool,
+         progress: bool | None) -> dict[str, Any]:
     from wmr_mj.scenario import label
 
-    if out is not None:
-        # A metrics.json left from an earlier run in this folder would vouch for files this run
-        # is about to replace: remove it first, write the new one last.
-        Path(out, "metrics.json").unlink(missing_ok=True)
     parts = build(sc)
     frames: list[tuple[int, np.ndarray]] = []
     frame_every = 0
@@ -138,12 +166,10 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
         "provenance": provenance(sc["seed"]),
     }
     if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "scenario.toml", to_toml(sc))
+        files = {SCENARIO: atomic_write_text(out / SCENARIO, to_toml(sc))}
         if res.status == "interrupted":
             # Stop within a second: only the report that says the run did not finish.
-            atomic_write_json(out / "metrics.json", result)
+            _write_metrics(out, result, files)
             return result
         # Decimated for the file only: the metrics above, run.rrd and the video use the full
         # rate (a 360 s run at 1 kHz is 69 MB of npz, and writing it cost more than the rrd).
@@ -151,7 +177,7 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
                                              float(sc["output"]["timeseries_hz"]))
         result["timeseries"] = {"hz": 1.0 / float(written["dt"]), "dt": float(written["dt"]),
                                 "stride": stride, "rows": len(written["t"])}
-        atomic_savez(out / "timeseries.npz", **written)
+        files[TIMESERIES] = atomic_savez(out / TIMESERIES, **written)
         if rerun:
             from wmr_mj.outputs.recording import record_runs
 
@@ -172,8 +198,9 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
                 del ts, written
                 res.log = res.estimate = parts.ref = parts.dist = parts.t = None
                 parts.sensors.release()
-            record_runs(out / "run.rrd", [(meta, rec_log)],
-                        obstacles=env.obstacle_dicts() if env is not None else None)
+            files[RECORDING] = record_runs(
+                out / RECORDING, [(meta, rec_log)],
+                obstacles=env.obstacle_dicts() if env is not None else None)
         if video and frames:
             from wmr_mj.outputs.video import render_video
 
@@ -181,8 +208,12 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
             qpos = np.stack([q for k, q in frames if k < res.steps] or [frames[0][1]])
             err = np.hypot(*(parts.ref[ks, :2] - ts["p"][ks]).T)
             result["video"] = render_video(
-                out / "video.mp4", parts.plant.model, ks * parts.plant.dt, qpos,
+                out / VIDEO, parts.plant.model, ks * parts.plant.dt, qpos,
                 parts.ref[:, :2], ts["p"][ks], err, fps=VIDEO_FPS)
-        # metrics.json last: its presence says the run's files are complete.
-        atomic_write_json(out / "metrics.json", result)
+            try:
+                files[VIDEO] = file_digest(out / VIDEO)
+            except OSError as e:
+                raise OutputError.from_os(out / VIDEO, e, action="read back") from None
+        # metrics.json last: it vouches for the files it lists.
+        _write_metrics(out, result, files)
     return result

@@ -221,29 +221,30 @@ SPLIT_FACTOR = 1.5
 def _net_torque_stats(run_dir: Path) -> tuple[float, float] | None:
     """(99th percentile, max) over the run of |tau + tau_d| per wheel, N m: what the wheel hinge
     passes on to the floor (motor torque plus disturbance), up to a divergence."""
-    import json
-
-    import numpy as np
-
     from wmr_mj.metrics import net_torque_stats
+    from wmr_mj.outputs.completeness import Incomplete, load_timeseries, read_metrics
 
     # From metrics.json, where the run computed them at the full control rate: timeseries.npz is
     # decimated (output.timeseries_hz), and a maximum over every 10th step misses peaks a step or
     # two long. Writing the study's runs at full rate instead would cost 126 × 6.2 MB of npz for
     # two numbers a run.
+    # Both files only once they pass their checksums (outputs/completeness.py).
     try:
-        m = json.loads((run_dir / "metrics.json").read_text())["metrics"]
+        m = read_metrics(run_dir)["metrics"]
+    except (Incomplete, KeyError):
+        return None
+    try:
         p99, peak = m["net_torque_p99"], m["net_torque_max"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (KeyError, TypeError):
         p99 = peak = None
     if p99 is None or peak is None:
         # A folder written before these metrics existed holds a full-rate npz: compute them so.
         try:
-            with np.load(run_dir / "timeseries.npz") as z:
+            with load_timeseries(run_dir) as z:
                 if "stride" in z.files and int(z["stride"]) != 1:
                     return None  # decimated: its maximum would be an under-estimate
                 p99, peak = net_torque_stats(z["torque"], z["disturbance"])
-        except (OSError, KeyError, ValueError):
+        except (Incomplete, KeyError, ValueError):
             return None
     if p99 is None or peak is None:
         return None

@@ -9,7 +9,7 @@ scenario's own: defaults < `--config` < the study preset (`--study`) < `--param`
 
 Every combination is resolved and validated before the first run starts, so a typo costs nothing.
 Each run writes its sub-folder exactly as `wmr-mj run` does; a run whose folder already holds the
-same complete scenario (`batch.completed`) is not run again, which makes an interrupted sweep
+same scenario, complete (outputs/completeness.py), is not run again: an interrupted sweep is
 resumable. The runs are deterministic, so the rows do not depend on where they ran: in process
 (`--jobs 1`), on a local spawn pool (`--jobs N`) or on a Dask cluster (`--scheduler ADDRESS`).
 Results: `sweep.csv` (one row per run, in grid order), `sweep.png`, and `study.md` for a study.
@@ -41,9 +41,10 @@ from typing import Any
 from wmr_mj.argtypes import positive_float, positive_int
 from wmr_mj.batch import terminate_pool
 from wmr_mj.dask_cluster import DEFAULT_TIMEOUT, close, connect
-from wmr_mj.errors import InputError
+from wmr_mj.errors import InputError, OutputError
 from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.files import check_out_dir
+from wmr_mj.outputs.folder import hold
 from wmr_mj.pool import spawn_pool
 
 DEFAULT_OUT = Path("recordings") / "sweep"
@@ -290,13 +291,15 @@ def _run_remote(sc: dict[str, Any], rerun: bool) -> dict[str, bytes]:
 
 def _store_files(run_dir: Path, files: dict[str, bytes]) -> dict[str, Any]:
     from wmr_mj.outputs.files import atomic_write_bytes
+    from wmr_mj.outputs.folder import FolderLock, clear_run_files
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    for name, data in files.items():
-        if name != "metrics.json":
-            atomic_write_bytes(run_dir / name, data)
-    # Last: its presence says the folder is complete (batch.completed).
-    atomic_write_bytes(run_dir / "metrics.json", files["metrics.json"])
+    with FolderLock(run_dir):
+        clear_run_files(run_dir)
+        for name, data in files.items():
+            if name != "metrics.json":
+                atomic_write_bytes(run_dir / name, data)
+        # Last: it vouches for the files it lists (outputs/completeness.py).
+        atomic_write_bytes(run_dir / "metrics.json", files["metrics.json"])
     return json.loads(files["metrics.json"])
 
 
@@ -322,6 +325,8 @@ def _execute_local(todo: Sequence[Task], out: Path, jobs: int, rerun: bool
         for t in todo:
             try:
                 doc = _run_local(t.scenario, str(out / t.name), rerun)
+            except (OutputError, InputError):
+                raise  # a full disk or a folder held by another run: the others would fail too
             except Exception as e:  # one broken run must not lose the other rows
                 doc = _error_doc(e)
             yield t, doc
@@ -333,6 +338,8 @@ def _execute_local(todo: Sequence[Task], out: Path, jobs: int, rerun: bool
         for fut in cf.as_completed(futures):
             try:
                 doc = fut.result()
+            except (OutputError, InputError):
+                raise
             except Exception as e:
                 doc = _error_doc(e)
             yield futures[fut], doc
@@ -386,6 +393,8 @@ def _execute_dask(todo: Sequence[Task], out: Path, client: Any, rerun: bool
             t = futures[fut]
             try:
                 doc = _store_files(out / t.name, fut.result())
+            except (OutputError, InputError):
+                raise  # this machine's DIR cannot take the files
             except Exception as e:
                 doc = _error_doc(e)
             if doc["status"] == "interrupted":
@@ -408,25 +417,36 @@ def run_sweep(tasks: Sequence[Task], out: str | Path, *, jobs: int = 1, client: 
     like any other; a run that raised gets status "error" and the reason on stderr. `stats`, if
     given, receives the counts "resumed" and "ran".
     """
-    from wmr_mj.batch import completed
+    from wmr_mj.outputs.folder import FolderLock
 
-    out = Path(out)
+    with FolderLock(out):
+        return _run_sweep(tasks, Path(out), jobs, client, rerun, report, stats)
+
+
+def _run_sweep(tasks: Sequence[Task], out: Path, jobs: int, client: Any, rerun: bool,
+               report: Report | None, stats: dict[str, int] | None) -> list[dict[str, Any]]:
+    from wmr_mj.outputs.completeness import check_run
+
     rows: list[dict[str, Any] | None] = [None] * len(tasks)
     slot = {id(t): i for i, t in enumerate(tasks)}
     todo: list[Task] = []
+    redo: list[str] = []
     for t in tasks:
-        doc = completed(out / t.name, t.scenario)
+        # The one completeness check (outputs/completeness.py), for the files this sweep writes.
+        doc, problem = check_run(out / t.name, t.scenario, rerun=rerun)
         if doc is not None:
             rows[slot[id(t)]] = row_of(t, doc)
         else:
             todo.append(t)
+            if (out / t.name / "metrics.json").exists():
+                redo.append(f"{t.name} ({problem})")
     done = len(tasks) - len(todo)
     if stats is not None:
         stats.update(resumed=done, ran=0)
     if report:
         report(done, len(tasks), f"{done} already complete", None)
-    if todo:
-        out.mkdir(parents=True, exist_ok=True)
+        for what in redo:
+            report(done, len(tasks), f"redoing {what}", None)
     results = (_execute_dask(todo, out, client, rerun) if client is not None
                else _execute_local(todo, out, jobs, rerun))
     try:
@@ -624,6 +644,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else (
         DEFAULT_OUT.with_name(f"{DEFAULT_OUT.name}-{study.name}") if study else DEFAULT_OUT)
     check_out_dir(out)
+    hold(out)  # one sweep per folder at a time; the CLI releases it when the command returns
     tasks = plan_grid(axes, args.config, study.base if study else None, args.repeats)
     n_comb = len(tasks) // args.repeats
     client = connect(args.scheduler, args.scheduler_timeout) if args.scheduler else None

@@ -1,12 +1,16 @@
 """Atomic file writes: a reader never sees a half-written output.
 
 Everything is written to a temporary name in the destination folder and renamed into place
-(os.replace is atomic on POSIX within one file system).
+(os.replace is atomic on POSIX within one file system). An OSError on the way (a full disk, a
+folder where the file must go, no permission) leaves no temporary file and is raised as an
+OutputError naming the destination. The writers return the written file's size and sha256, which
+metrics.json records (outputs/completeness.py).
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -15,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from wmr_mj.errors import OutputError
 
 
 def check_out_dir(out: str | os.PathLike[str], field: str = "--out") -> None:
@@ -31,34 +37,71 @@ def check_out_dir(out: str | os.PathLike[str], field: str = "--out") -> None:
         raise InputError(field, str(out), f"a writable folder ({probe} is not writable)")
 
 
+TMP_MARK = ".tmp-"  # temporary names: .<stem>.tmp-<pid><suffix> (outputs/folder.py clears them)
+
+
+def temp_name(path: Path) -> Path:
+    return path.with_name(f".{path.stem}{TMP_MARK}{os.getpid()}{path.suffix}")
+
+
+def make_dir(path: str | os.PathLike[str]) -> Path:
+    """mkdir -p, raising OutputError (naming the folder) instead of an OSError."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError.from_os(path, e) from None
+    return path
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it onto `path` if the block succeeds.
 
-    For libraries that insist on writing to a file name themselves (matplotlib, rerun, ffmpeg).
-    The temporary name keeps the suffix so that such libraries pick the right format.
+    For libraries that insist on writing to a file name themselves (matplotlib, ffmpeg).
+    The temporary name keeps the suffix so that such libraries pick the right format. An OSError
+    in the block or in the rename becomes an OutputError naming `path`.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    make_dir(path.parent)
+    tmp = temp_name(path)
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as e:
+        raise OutputError.from_os(path, e) from None
     finally:
-        with contextlib.suppress(FileNotFoundError):
+        # Not only FileNotFoundError: a failed unlink must not hide the error that got us here.
+        with contextlib.suppress(OSError):
             tmp.unlink()
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+def digest(data: bytes) -> dict[str, Any]:
+    """What metrics.json records of a written file: {"sha256": hex, "bytes": size}."""
+    return {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
+
+
+def file_digest(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """`digest` of a file on disk, read in chunks (about 40 ms for 7 MB on a loaded 2-core
+    machine)."""
+    with open(path, "rb") as f:
+        h = hashlib.file_digest(f, "sha256")
+        size = f.tell()
+    return {"sha256": h.hexdigest(), "bytes": size}
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> dict[str, Any]:
+    """Write `data` to `path` atomically; return its `digest`."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+    return digest(data)
 
 
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> dict[str, Any]:
+    return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def json_safe(obj: Any) -> Any:
@@ -79,16 +122,24 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
-    text = json.dumps(json_safe(obj), indent=2, allow_nan=False)
-    atomic_write_text(path, text + "\n")
+def json_text(obj: Any) -> str:
+    """Strict JSON (NaN and infinities as null), indented, as every JSON file here is written."""
+    return json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n"
 
 
-def atomic_savez(path: str | os.PathLike[str], **arrays: np.ndarray) -> None:
+def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> dict[str, Any]:
+    return atomic_write_text(path, json_text(obj))
+
+
+def atomic_savez(path: str | os.PathLike[str], **arrays: np.ndarray) -> dict[str, Any]:
     """Uncompressed: float64 time series barely compress (69 MB -> 54 MB for a 360 s run) and
-    compressing them took half as long as the run itself."""
+    compressing them took half as long as the run itself. Returns the file's `digest`, hashed
+    from the written temporary file (zipfile seeks back into what it wrote, so the bytes cannot
+    be hashed on their way out)."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
             f.flush()
             os.fsync(f.fileno())
+        d = file_digest(tmp)
+    return d

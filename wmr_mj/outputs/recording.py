@@ -53,7 +53,8 @@ from typing import Any
 
 import numpy as np
 
-from wmr_mj.outputs.files import atomic_path
+from wmr_mj.errors import OutputError
+from wmr_mj.outputs.files import atomic_write_bytes
 
 TIMELINE = "sim_time"
 RECORDING_HZ = 50.0  # the default rate of a recording's temporal entities
@@ -74,6 +75,8 @@ OBSTACLE_COLOR = (160, 160, 170)
 _Z_P = 0.004
 _Z_A = 0.002
 _STRIP_CHUNK_ROWS = 512
+# Upper bound of rerun's encoding of a recording held in memory (paper.rrd: about a second).
+FLUSH_TIMEOUT_S = 60.0
 
 Run = tuple[Mapping[str, Any], Mapping[str, np.ndarray]]
 Obstacles = Sequence[Mapping[str, Any]]
@@ -488,7 +491,7 @@ def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[s
 def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
                 obstacles: Obstacles | Mapping[str, Obstacles] | None = None,
                 decimate_to_hz: float | None = RECORDING_HZ, *, robot_width: float = 0.3,
-                recording_name: str | None = None) -> None:
+                recording_name: str | None = None) -> dict[str, Any]:
     """Write one .rrd holding every run in `runs` ((meta, log) pairs), with a default blueprint.
 
     `obstacles` are drawn once under world/environment (dicts of type "cylinder" or "box", see the
@@ -497,7 +500,8 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
     Every temporal entity holds the rows `recorded_indices` selects (a strided slice to about
     `decimate_to_hz`; None or 0 keeps every sample): ceil(N / stride) rows for N valid samples.
     `robot_width` is the drawn width of the footprint (m), which reaches from A to P.
-    The file appears atomically, complete with its footer, or not at all.
+    The file appears atomically, complete with its footer, or not at all; an OSError while
+    writing it is an OutputError. Returns the file's size and sha256 (`files.digest`).
     """
     import rerun as rr
 
@@ -512,26 +516,36 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
         seen.add(key)
 
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-    with atomic_path(path) as tmp:
-        rec.save(tmp, default_blueprint=build_blueprint(metas, logs, obstacles) if runs else None)
+    # Encoded in memory and written here, not through rerun's file sink: that sink reports a
+    # write error (a full disk) only in its log, publishes a truncated file, and can hang in its
+    # flush ignoring signals. A run's recording is a few MB (paper.rrd some 40 MB).
+    stream = rr.binary_stream(rec)
+    try:
+        if runs:
+            rr.send_blueprint(build_blueprint(metas, logs, obstacles), make_active=False,
+                              make_default=True, recording=rec)
+        rec.send_recording_name(recording_name or Path(path).stem)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, strict=True)
+        for traj, obs in groups_ob.items():
+            _log_obstacles(rec, obs, _environment_path(traj))
+        drawn: set[str] = set()
+        for meta, log in runs:
+            traj = str(meta["trajectory"])
+            if traj not in drawn:
+                _log_reference(rec, traj, log, decimate_to_hz)
+                drawn.add(traj)
+            _log_run(rec, meta, log, decimate_to_hz, robot_width)
         try:
-            rec.send_recording_name(recording_name or Path(path).stem)
-            rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, strict=True)
-            for traj, obs in groups_ob.items():
-                _log_obstacles(rec, obs, _environment_path(traj))
-            drawn: set[str] = set()
-            for meta, log in runs:
-                traj = str(meta["trajectory"])
-                if traj not in drawn:
-                    _log_reference(rec, traj, log, decimate_to_hz)
-                    drawn.add(traj)
-                _log_run(rec, meta, log, decimate_to_hz, robot_width)
-            rec.flush()
-        finally:
-            # Writes the footer and closes the file, so that the rename publishes a complete file.
-            rec.disconnect()
-        if not tmp.exists():
-            raise RuntimeError("rerun wrote no file: is logging disabled (RERUN=off)?")
+            # Encoding only, no I/O: bounded all the same, so that a fault in it cannot hang.
+            data = stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT_S)
+        except Exception as e:  # rerun raises its own types
+            raise OutputError(path, f"rerun did not finish encoding the recording ({e})"
+                              ) from None
+    finally:
+        rec.disconnect()
+    if not data:
+        raise RuntimeError("rerun wrote no data: is logging disabled (RERUN=off)?")
+    return atomic_write_bytes(path, data)
 
 
 def _scalar_chunks(path: str | os.PathLike[str], entity: str) -> list[Any]:

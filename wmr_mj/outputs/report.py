@@ -39,11 +39,14 @@ def load_decimated(run_dir: Path, hz: float = FIGURE_HZ) -> dict[str, np.ndarray
     """A run's timeseries.npz, every n-th row of the file down to about `hz` (figures and the
     combined recording need no more; a file already at or below `hz` is read whole).
 
-    The file's own row spacing is its `dt` key (written since the npz is decimated, see
-    `output.timeseries_hz`), else that of its first two times (older, full-rate files)."""
+    Read only after its bytes match the sha256 the folder's metrics.json records
+    (completeness.load_timeseries; Incomplete otherwise). The file's own row spacing is its `dt`
+    key (written since the npz is decimated, see `output.timeseries_hz`), else that of its first
+    two times (older, full-rate files)."""
+    from wmr_mj.outputs.completeness import load_timeseries
     from wmr_mj.outputs.recording import stride_for
 
-    with np.load(run_dir / "timeseries.npz") as z:
+    with load_timeseries(run_dir) as z:
         if "dt" in z.files:
             dt = float(z["dt"])
         else:
@@ -149,20 +152,25 @@ def _paths_line(rows: Sequence[dict[str, Any]], duration: float) -> list[str]:
 
 def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
                  timing: dict[str, float], obstacles: dict[str, list[dict[str, Any]]]) -> None:
-    """Figures, paper.rrd and report.md from the run folders under `out`."""
+    """Figures, paper.rrd and report.md from the run folders under `out`.
+
+    A run's series are drawn only from a timeseries.npz that matches its metrics.json's sha256;
+    a folder damaged since its row was read is left out of the figures and of paper.rrd."""
+    from wmr_mj.outputs.completeness import Incomplete
     from wmr_mj.outputs.figures import figure_paths_and_errors
+    from wmr_mj.outputs.files import make_dir
     from wmr_mj.outputs.recording import record_runs
 
-    figdir = out / "figures"
-    figdir.mkdir(parents=True, exist_ok=True)
+    figdir = make_dir(out / "figures")
     logs: dict[tuple[str, str, str, str], dict[str, np.ndarray]] = {}
     runs = []
     for r in rows:
         key = (r["trajectory"], r["controller"], r["disturbance"], r["plant"])
         run_dir = out / "-".join(key)
-        if not (run_dir / "timeseries.npz").exists():
+        try:
+            log = load_decimated(run_dir)
+        except Incomplete:
             continue
-        log = load_decimated(run_dir)
         logs[key] = log
         runs.append(({"trajectory": key[0], "controller": key[1], "disturbance": key[2],
                       "plant": key[3], "status": r["status"], "diverged_at": r["diverged_at"]},
