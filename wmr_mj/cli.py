@@ -225,12 +225,12 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     duration = a.duration or (QUICK if a.quick else 360.0)
     out = Path(a.out) if a.out else DEFAULT_OUT / ("paper-quick" if a.quick else "paper")
     check_out_dir(out)
-    hold(out)  # one paper command per folder at a time; released when the command returns
     scenarios = batch.paper_matrix(
         duration, _subset("--trajectories", a.trajectories, batch.TRAJECTORIES),
         _subset("--controllers", a.controllers, batch.CONTROLLERS),
         _subset("--disturbances", a.disturbances, batch.DISTURBANCES),
         _subset("--plants", a.plants, batch.PLANTS), base=a.config)
+    hold(out)  # one paper command per folder at a time; released when the command returns
     jobs = a.jobs or batch.default_jobs()
     print(f"wmr-mj paper: {len(scenarios)} runs of {duration:g} s on {jobs} worker(s) -> {out}",
           file=sys.stderr)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from wmr_mj import __version__
-from wmr_mj.build import build
+from wmr_mj.build import RunParts, build
 from wmr_mj.errors import OutputError
 from wmr_mj.loop import LoopResult, run_loop
 from wmr_mj.metrics import compute_metrics
@@ -105,11 +105,14 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
     InputError) and first cleared of every output of an earlier run. An OSError while writing
     is an OutputError; metrics.json, written last, lists every file with its sha256
     (outputs/completeness.py)."""
+    # Built first: the builders check what validation cannot (a trajectory's options), and bad
+    # input must leave no folder behind.
+    parts = build(sc)
     if out is None:
-        return _run(sc, None, rerun=rerun, video=video, progress=progress)
+        return _run(sc, parts, None, rerun=rerun, video=video, progress=progress)
     with FolderLock(out):
         clear_run_files(out)
-        return _run(sc, Path(out), rerun=rerun, video=video, progress=progress)
+        return _run(sc, parts, Path(out), rerun=rerun, video=video, progress=progress)
 
 
 def _write_metrics(out: Path, result: dict[str, Any], files: dict[str, Any]) -> None:
@@ -120,11 +123,10 @@ def _write_metrics(out: Path, result: dict[str, Any], files: dict[str, Any]) -> 
     atomic_write_json(out / METRICS, doc)
 
 
-def _run(sc: dict[str, Any], out: Path | None, *, rerun: bool, video: bool,
+def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, video: bool,
          progress: bool | None) -> dict[str, Any]:
     from wmr_mj.scenario import label
 
-    parts = build(sc)
     frames: list[tuple[int, np.ndarray]] = []
     frame_every = 0
     if video:

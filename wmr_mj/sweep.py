@@ -644,8 +644,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else (
         DEFAULT_OUT.with_name(f"{DEFAULT_OUT.name}-{study.name}") if study else DEFAULT_OUT)
     check_out_dir(out)
-    hold(out)  # one sweep per folder at a time; the CLI releases it when the command returns
     tasks = plan_grid(axes, args.config, study.base if study else None, args.repeats)
+    hold(out)  # one sweep per folder at a time; the CLI releases it when the command returns
     n_comb = len(tasks) // args.repeats
     client = connect(args.scheduler, args.scheduler_timeout) if args.scheduler else None
     if client is not None:
