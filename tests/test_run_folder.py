@@ -332,3 +332,16 @@ def test_a_full_disk_under_the_paper_pool(tmp_path):
     names = [Path(f).name for f in files]
     assert not [n for n in names if ".tmp-" in n], files
     assert "metrics.json" not in names and "summary.csv" not in names, files
+
+
+@needs_tmpfs
+def test_a_full_disk_while_ffmpeg_writes_the_video(tmp_path):
+    mnt = tmp_path / "mnt"
+    # The npz (about 120 kB for 6 s) fits; the video does not.
+    r, wall, files = _on_full_disk(tmp_path, "150k", "run", "--disturbance", "none",
+                                   "--duration", "6", "--set", "trajectory.period=360",
+                                   "--no-rerun", "--video", "--out", str(mnt / "run"))
+    _one_line(r, 1, str(mnt / "run" / "video.mp4"), "No space left on device")
+    names = [Path(f).name for f in files]
+    assert not [n for n in names if ".tmp-" in n], files
+    assert "metrics.json" not in names and "video.mp4" not in names, files

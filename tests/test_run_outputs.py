@@ -52,3 +52,6 @@ def test_run_video_writes_an_mp4_of_the_configured_size_and_count(tmp_path):
     assert n == len(frame_times(3.0, 30.0))
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["video"]["frames"] == n
+    from wmr_mj.outputs.completeness import check_run
+
+    assert check_run(out, rerun=False, video=True).problem is None  # the mp4 listed and intact

@@ -10,6 +10,7 @@ metrics.json records (outputs/completeness.py).
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import math
@@ -74,6 +75,22 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         # Not only FileNotFoundError: a failed unlink must not hide the error that got us here.
         with contextlib.suppress(OSError):
             tmp.unlink()
+
+
+@contextlib.contextmanager
+def external_writer(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Around a writer in another process (ffmpeg through mediapy), inside `atomic_path`: its
+    failure to write (a full disk) arrives as a RuntimeError carrying ffmpeg's log; raise it as an
+    OutputError naming `path` and the OS error ffmpeg reports."""
+    try:
+        yield
+    except RuntimeError as e:
+        text = str(e)
+        known = [c for c in sorted(errno.errorcode) if os.strerror(c) in text]
+        if not known:
+            raise
+        c = known[0]
+        raise OutputError(path, f"{os.strerror(c)} ({errno.errorcode[c]})") from None
 
 
 def digest(data: bytes) -> dict[str, Any]:

@@ -50,7 +50,7 @@ import mujoco  # noqa: E402 (MUJOCO_GL is read when mujoco is imported)
 import numpy as np  # noqa: E402
 
 from wmr_mj.errors import InputError  # noqa: E402
-from wmr_mj.outputs.files import atomic_path  # noqa: E402
+from wmr_mj.outputs.files import atomic_path, external_writer  # noqa: E402
 
 CAMERAS = ("chase", "top")
 MAX_SIZE = 4096
@@ -155,7 +155,7 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         frame = np.empty((height, width, 3), dtype=np.uint8)
         speed = _speed_text(time_compression)
-        with atomic_path(path) as tmp, mediapy.VideoWriter(
+        with atomic_path(path) as tmp, external_writer(path), mediapy.VideoWriter(
                 tmp, (height, width), fps=fps, codec="h264", crf=23,
                 ffmpeg_args=["-preset", _PRESET, "-movflags", "+faststart"]) as writer:
             t_loop = time.perf_counter()
