@@ -191,6 +191,11 @@ def test_a_run_into_a_used_folder_leaves_nothing_of_the_earlier_run(tmp_path):
     assert (out / "run.rrd").exists()
     (out / ".timeseries.tmp-999999.npz").write_bytes(b"left by a killed writer")
     (out / "notes.txt").write_text("the user's own file")
+    # A list edited by hand (its checksum fails) does not make the user's file a run's output.
+    m = out / "metrics.json"
+    doc = json.loads(m.read_text())
+    doc["files"]["notes.txt"] = {"sha256": "0" * 64, "bytes": 19}
+    m.write_text(json.dumps(doc))
     r = _cli(*base[:-2], "--controller", "pd", "--no-rerun", "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert not (out / "run.rrd").exists()  # the earlier run's recording is gone
@@ -249,6 +254,31 @@ def test_a_live_run_holds_its_folder_and_a_dead_ones_lock_is_taken_over(tmp_path
 
 
 # --- write faults -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_while_writing_stops_at_once_and_leaves_no_partial_file(tmp_path, sig):
+    out = tmp_path / "r"
+    # Every step kept (95 MB of npz for 500 s): writing it takes long enough to be caught at.
+    proc = subprocess.Popen([*PY, "run", "--plant", "analytic", "--duration", "500", "--set",
+                             "output.timeseries_hz=0", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.exists() and list(out.glob(".timeseries.tmp-*.npz")):
+            break
+        time.sleep(0.002)
+    assert proc.poll() is None
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    print(f"stopped {time.monotonic() - t0:.2f} s after the signal")
+    assert proc.returncode == 130, err
+    assert err.strip() == "wmr-mj: interrupted"
+    assert time.monotonic() - t0 < 10
+    _no_temp_files(out)
+    _not_ok(out)
+    assert not (out / "timeseries.npz").exists() and not (out / LOCK_NAME).exists()
+
 
 def test_a_folder_where_a_file_must_go(tmp_path):
     out = tmp_path / "r"

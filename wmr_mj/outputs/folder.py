@@ -5,12 +5,15 @@ Lock: `DIR/.wmr-mj.lock`, holding the pid of the process writing DIR, under an e
 by a dead process is simply taken over; a live holder makes a second writer stop with an
 InputError (exit 2, one line naming the pid). Where the file system has no flock, the pid in the
 file decides: a live pid holds the folder, a dead one is taken over. A process may hold a folder
-more than once (a `paper` command and its serial runs): nested holds are counted.
+more than once (the `paper` command and the batch it runs): nested holds are counted.
 
 Reuse: a run into a folder that held another run first removes every output of that run (the
-files its metrics.json lists, the names a run writes, and temporary files left by a process that
-died mid-write), metrics.json first; files that are not a run's are left alone. A run that then
-stops early (a signal, a full disk) leaves no file of the earlier run beside its own.
+files its metrics.json lists if that passes its checksum, the names a run writes, and temporary
+files left by a process that died mid-write), metrics.json first; files that are not a run's are
+left alone. A run that then stops early (a signal, a full disk) leaves no file of the earlier run
+beside its own. Removing rather than refusing a folder of another scenario: running again into
+the same folder with a changed flag is the usual way to work, and `paper` and `sweep` redo
+incomplete folders in place.
 """
 
 from __future__ import annotations
@@ -18,19 +21,27 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
-import json
 import os
 import re
 from pathlib import Path
 from types import TracebackType
 
 from wmr_mj.errors import InputError, OutputError
+from wmr_mj.outputs.completeness import (
+    METRICS,
+    RECORDING,
+    SCENARIO,
+    TIMESERIES,
+    VIDEO,
+    Incomplete,
+    read_metrics,
+)
 from wmr_mj.outputs.files import TMP_MARK, make_dir
 
 LOCK_NAME = ".wmr-mj.lock"
 # Every file a run may write (the runner's outputs). A run that died before writing its
 # metrics.json leaves no list of its files, so these names are removed in any case.
-RUN_FILES = ("metrics.json", "scenario.toml", "timeseries.npz", "run.rrd", "video.mp4")
+RUN_FILES = (METRICS, SCENARIO, TIMESERIES, RECORDING, VIDEO)
 _TEMP = re.compile(r"\..+" + re.escape(TMP_MARK) + r"\d+(\.[A-Za-z0-9]+)?")
 
 # Folders this process holds: resolved path -> [fd, count].
@@ -184,15 +195,15 @@ def clear_run_files(path: str | os.PathLike[str]) -> None:
     path = Path(path)
     listed: list[str] = []
     try:
-        doc = json.loads((path / "metrics.json").read_bytes())
-        files = doc.get("files") if isinstance(doc, dict) else None
-        if isinstance(files, dict):
-            # Plain names only: a damaged or hand-made list must not reach outside the folder.
-            listed = [n for n in files if isinstance(n, str) and n and "/" not in n
-                      and "\\" not in n and n not in (".", "..") and n != LOCK_NAME]
-    except (OSError, ValueError):
-        pass
+        # Only a list that passes its checksum: an edited one must not name the user's files.
+        files = read_metrics(path).get("files")
+    except Incomplete:
+        files = None
+    if isinstance(files, dict):
+        # Plain names only: nothing outside the folder, not the lock.
+        listed = [n for n in files if isinstance(n, str) and n and "/" not in n
+                  and "\\" not in n and n not in (".", "..", LOCK_NAME)]
     # metrics.json first: if removing the rest fails, nothing vouches for what is left.
-    for name in dict.fromkeys(["metrics.json", *listed, *RUN_FILES]):
+    for name in dict.fromkeys([METRICS, *listed, *RUN_FILES]):
         _unlink(path / name)
     remove_stale_temp_files(path)
