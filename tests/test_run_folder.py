@@ -213,10 +213,10 @@ def test_a_live_run_holds_its_folder_and_a_dead_ones_lock_is_taken_over(tmp_path
     assert _cli("run", "--plant", "analytic", "--duration", "0.5", "--out", str(out)
                 ).returncode == 0
     assert (out / "run.rrd").exists() and (out / "timeseries.npz").exists()
-    # MuJoCo, 2000 s: many seconds of loop, so that the run is alive while we look.
-    proc = subprocess.Popen([*PY, "run", "--plant", "mujoco", "--disturbance", "none",
-                             "--duration", "2000", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # 600 s in the Python loop: some 40 s, so that the run is alive while we look.
+    proc = subprocess.Popen([*PY, "run", "--plant", "analytic", "--duration", "600",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "WMR_MJ_NO_COMPILE": "1"})
     try:
         lock = out / LOCK_NAME
         deadline = time.monotonic() + 120
