@@ -645,16 +645,19 @@ def run(args: argparse.Namespace) -> int:
         DEFAULT_OUT.with_name(f"{DEFAULT_OUT.name}-{study.name}") if study else DEFAULT_OUT)
     check_out_dir(out)
     tasks = plan_grid(axes, args.config, study.base if study else None, args.repeats)
-    hold(out)  # one sweep per folder at a time; the CLI releases it when the command returns
     n_comb = len(tasks) // args.repeats
     client = connect(args.scheduler, args.scheduler_timeout) if args.scheduler else None
-    if client is not None:
-        try:
+    try:
+        if client is not None:
             for w in check_workers(client, args.scheduler):
                 print(f"wmr-mj sweep: warning: {w}", file=sys.stderr)
-        except BaseException:
+        # Once everything is known to work, so that a refusal leaves no folder behind. One sweep
+        # per folder at a time; the CLI releases it when the command returns.
+        hold(out)
+    except BaseException:
+        if client is not None:
             close(client)
-            raise
+        raise
     jobs = args.jobs or default_jobs()
     where = f"Dask scheduler {args.scheduler}" if client else f"{jobs} local worker(s)"
     print(f"wmr-mj sweep: {len(tasks)} runs ({n_comb} combinations x {args.repeats} repeat(s)) "
