@@ -13,9 +13,8 @@ A run folder is complete when
 keys and no whitespace (`json.dumps(doc, sort_keys=True, separators=(",", ":"))`). It guards
 against edits and damage, not forgery.
 
-Cost: one read of each file to hash it; the parse checks read only the zip directory or a few
-bytes. sha256 runs at 0.2-0.5 GB/s on the project's 2-core machine: 40 ms for a 7 MB npz, a few
-seconds for the 430 MB of the paper matrix's 36 folders.
+Cost: one read of each file to hash it (the README gives the measured figure); the parse checks
+read only the zip directory or a few bytes.
 """
 
 from __future__ import annotations

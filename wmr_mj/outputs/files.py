@@ -99,8 +99,7 @@ def digest(data: bytes) -> dict[str, Any]:
 
 
 def file_digest(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """`digest` of a file on disk, read in chunks (about 40 ms for 7 MB on a loaded 2-core
-    machine)."""
+    """`digest` of a file on disk, read in chunks."""
     with open(path, "rb") as f:
         h = hashlib.file_digest(f, "sha256")
         size = f.tell()

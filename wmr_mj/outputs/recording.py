@@ -75,7 +75,8 @@ OBSTACLE_COLOR = (160, 160, 170)
 _Z_P = 0.004
 _Z_A = 0.002
 _STRIP_CHUNK_ROWS = 512
-# Upper bound of rerun's encoding of a recording held in memory (paper.rrd: about a second).
+# Upper bound of rerun's encoding of a recording held in memory: far beyond what encoding takes,
+# there only so that a fault in rerun cannot hang a command.
 FLUSH_TIMEOUT_S = 60.0
 
 Run = tuple[Mapping[str, Any], Mapping[str, np.ndarray]]
@@ -518,7 +519,7 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
     # Encoded in memory and written here, not through rerun's file sink: that sink reports a
     # write error (a full disk) only in its log, publishes a truncated file, and can hang in its
-    # flush ignoring signals. A run's recording is a few MB (paper.rrd some 40 MB).
+    # flush ignoring signals. Holding one recording in memory is cheap next to the run's log.
     stream = rr.binary_stream(rec)
     try:
         if runs:
