@@ -19,11 +19,9 @@ from wmr_mj.argtypes import positive_int
 from wmr_mj.errors import MAX_MAGNITUDE, InputError, OutputError, within
 from wmr_mj.gl import prepare_environment, require_offscreen_rendering
 from wmr_mj.outputs.files import check_out_dir
-from wmr_mj.outputs.folder import hold, release_all
+from wmr_mj.outputs.folder import RUN_FILES, hold, release_all
 
 DEFAULT_OUT = Path("recordings")
-# What `run` writes into its folder (each must be free to be a file).
-RUN_FILES = ("metrics.json", "scenario.toml", "timeseries.npz", "run.rrd", "video.mp4")
 
 # MUJOCO_GL is read by mujoco when it is first imported, so it is settled before any command
 # runs: egl where there is no display, and a value mujoco would refuse set aside.
