@@ -31,7 +31,7 @@ OBS = ("t", "x", "y", "phi", "px", "py", "wr", "wl", "ar", "al", "tr", "tl")
 # loop found no torques.
 DONE, UNHEALTHY, TOO_FAR, UNSOLVED = 0, 1, 2, 3
 # Slots of the integer array `pos`, which outlives an exception raised inside a kernel.
-K, LAST_GOOD, IN_CONTACT, EVENTS, CONTACT_STEPS = range(5)
+K, IN_CONTACT, EVENTS, CONTACT_STEPS = range(4)
 
 
 def _mujoco_args(plant) -> tuple:
@@ -70,8 +70,7 @@ class CompiledSteps:
         self._buf = buf
         self.ob = np.array([getattr(plant.obs, f) for f in OBS], dtype=float)
         self.st = np.array(controller.state, dtype=float)
-        self.pos = np.zeros(5, dtype=np.int64)
-        self.pos[LAST_GOOD] = -1
+        self.pos = np.zeros(4, dtype=np.int64)
         # The plant's acceleration response, which the algebraic AFC loop fills and reads.
         self.resp = np.array(plant.response, dtype=float)
         noise = sensors.noise
@@ -110,10 +109,6 @@ class CompiledSteps:
     def k(self) -> int:
         """The step being run when the chunk returned (or raised)."""
         return int(self.pos[K])
-
-    @property
-    def last_good(self) -> int:
-        return int(self.pos[LAST_GOOD])
 
     def sync(self) -> None:
         """Put the state back on the plant's observation and the controller (as the Python loop

@@ -31,14 +31,13 @@ from wmr_mj.compiled_loop import (
     DONE,
     EVENTS,
     IN_CONTACT,
-    LAST_GOOD,
     TOO_FAR,
     UNHEALTHY,
     UNSOLVED,
     K,
 )
 from wmr_mj.kernel_cache import kernel_cache_dir
-from wmr_mj.loop import ALGEBRAIC_SOLVES, CHECK_EVERY
+from wmr_mj.loop import ALGEBRAIC_SOLVES
 from wmr_mj.plants.analytic import acceleration_response, compiled_ode3_step
 from wmr_mj.plants.mujoco_plant import (
     PERTURBATION,
@@ -173,8 +172,10 @@ def _mujoco_refine(ma, da, ctrl, qacc, ix, tr, tl, resp):
 
 
 @_jit
-def _too_far(rk, ob, max_error):
-    return not (abs(rk[0] - ob[4]) <= max_error and abs(rk[1] - ob[5]) <= max_error)
+def _too_far(ref, k, ob, max_error):
+    # ref[k, i], not a row view ref[k]: run every step, a view's reference counting would cost
+    # the analytic kernel a tenth of its step.
+    return not (abs(ref[k, 0] - ob[4]) <= max_error and abs(ref[k, 1] - ob[5]) <= max_error)
 
 
 @_jit
@@ -223,16 +224,15 @@ def mujoco_chunk(k0, k1, ma, da, dt, qpos, qvel, qacc, sens, ctrl, qfrc, warn, b
             else:
                 pos[IN_CONTACT] = 0
         _sense(k, ob, noise, noisy, ba, bt)
-        if k % CHECK_EVERY == 0:  # MujocoPlant.health, then the error bound
-            for w in bad:
-                if warn[w] > 0:
-                    return UNHEALTHY
-            if not (math.isfinite(ob[1]) and math.isfinite(ob[2])
-                    and math.isfinite(ob[6]) and math.isfinite(ob[7])):
+        # MujocoPlant.health, then the error bound, every step (wmr_mj/loop.py)
+        for w in bad:
+            if warn[w] > 0:
                 return UNHEALTHY
-            if _too_far(ref[k], ob, max_error):
-                return TOO_FAR
-            pos[LAST_GOOD] = k
+        if not (math.isfinite(ob[1]) and math.isfinite(ob[2])
+                and math.isfinite(ob[6]) and math.isfinite(ob[7])):
+            return UNHEALTHY
+        if _too_far(ref, k, ob, max_error):
+            return TOO_FAR
     return DONE
 
 
@@ -253,13 +253,15 @@ def analytic_chunk(k0, k1, s, kc, dt, limit, ob, g, st, tab, ref, dist, noise, n
         ob[0] += dt
         ob[10], ob[11] = tau_r, tau_l
         _sense(k, ob, noise, noisy, ba, bt)
-        if k % CHECK_EVERY == 0:  # AnalyticPlant.health, then the error bound
-            for v in s:
-                if not math.isfinite(v) or abs(v) > limit:
-                    return UNHEALTHY
-            if _too_far(ref[k], ob, max_error):
-                return TOO_FAR
-            pos[LAST_GOOD] = k
+        # AnalyticPlant.health, then the error bound, every step. One comparison a value
+        # (false for NaN and infinity as for anything beyond the bound), written out: a loop
+        # over s costs the kernel several per cent.
+        if not (abs(s[0]) <= limit and abs(s[1]) <= limit and abs(s[2]) <= limit
+                and abs(s[3]) <= limit and abs(s[4]) <= limit and abs(s[5]) <= limit
+                and abs(s[6]) <= limit):
+            return UNHEALTHY
+        if _too_far(ref, k, ob, max_error):
+            return TOO_FAR
     return DONE
 
 

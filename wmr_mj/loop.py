@@ -1,7 +1,8 @@
 """The control loop: the one hot path. It steps plant, sensors, disturbance and controller at the
 control step and fills a preallocated log.
 
-Per step: one controller call, one plant step, one row write. Everything the loop reads per step
+Per step: one controller call, one plant step, one row write, one health check (so that a
+divergence is dated to the control step it happened in). Everything the loop reads per step
 (reference, disturbance, sensor noise) is tabulated before and converted to Python floats a chunk
 at a time, because indexing numpy arrays element by element costs more than the arithmetic.
 """
@@ -26,7 +27,6 @@ _ROW = _NCOL + 2  # + the AFC estimate (right, left)
 _PACK = struct.Struct(f"={_ROW}d")
 _ROW_BYTES = _PACK.size
 _CHUNK = 4096
-CHECK_EVERY = 10  # steps between health checks (NaN, MuJoCo warnings, error bound)
 # Solves of the algebraic AFC loop within one step at most (Newton iterations on a plant whose
 # response is affine only piecewise, MuJoCo's); past them the run ends, unsolved.
 ALGEBRAIC_SOLVES = 8
@@ -38,7 +38,7 @@ class LoopResult:
     estimate: np.ndarray   # (n, 2) AFC estimate of the disturbance of each step, NaN if none
     steps: int             # steps actually taken
     status: str            # "ok" | "diverged" | "interrupted"
-    diverged_at: float | None
+    diverged_at: float | None  # k dt, k the first step after which the check failed
     reason: str | None
     compiled: bool = False  # run by the compiled loop (wmr_mj/compiled_loop.py)
     compile_s: float = 0.0  # of the wall time: compiling the kernels or loading numba's cache
@@ -54,7 +54,6 @@ class _PythonSteps:
         self.ref, self.dist, self.max_error = ref, dist, max_error
         self.mem = memoryview(buf).cast("B")  # pack_into writes the doubles straight into buf
         self.k = 0
-        self.last_good = -1
 
     def __call__(self, k0: int, k1: int) -> str | None:
         """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k."""
@@ -104,14 +103,12 @@ class _PythonSteps:
                     o.al += ba
                     o.tr += bt
                     o.tl += bt
-                if k % CHECK_EVERY == 0:
-                    why = health()
-                    if why is None and not (abs(rk[0] - o.px) <= max_error
-                                            and abs(rk[1] - o.py) <= max_error):
-                        why = too_far(max_error)
-                    if why is not None:
-                        return why
-                    self.last_good = k
+                why = health()
+                if why is None and not (abs(rk[0] - o.px) <= max_error
+                                        and abs(rk[1] - o.py) <= max_error):
+                    why = too_far(max_error)
+                if why is not None:
+                    return why
             return None
         finally:
             self.k = k
@@ -141,6 +138,12 @@ def unsolved() -> str:
     """The reason of a run whose algebraic AFC loop found no torques within the step."""
     return (f"the algebraic AFC loop did not converge in {ALGEBRAIC_SOLVES} Newton iterations "
             "(the wheels' response to their torques changes at each: a contact slips)")
+
+
+def step_time(k: int, dt: float) -> float:
+    """The start of step k, k dt, as its shortest decimal: 9 * 0.001 is 0.009000000000000001,
+    which metrics.json and sweep.csv would print as such."""
+    return float(f"{k * dt:.15g}")
 
 
 def too_far(max_error: float) -> str:
@@ -186,7 +189,7 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
             why = steps(k, k1)
             if why is not None:
                 # Not o.t: MuJoCo resets its data (and clock) on a bad acceleration.
-                status, reason, diverged_at = "diverged", why, steps.k * dt
+                status, reason, diverged_at = "diverged", why, step_time(steps.k, dt)
                 break
             k = k1
             if progress is not None and (k % _CHUNK == 0 or k == n):
@@ -196,11 +199,11 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
         diverged_at = None
     except (ArithmeticError, ValueError) as e:
         # A state gone NaN or infinite between two health checks reaches math.* or the IN table.
-        status, reason, diverged_at = "diverged", f"non-finite state ({e})", steps.k * dt
+        status, reason, diverged_at = "diverged", f"non-finite state ({e})", \
+            step_time(steps.k, dt)
     if fast is not None:
         fast.sync()
     k = steps.k
-    last_good = max(steps.last_good, 0)
     n_steps = k + 1 if status == "ok" else k
     log = buf[:, :_NCOL]
     est = np.full((n, 2), np.nan)
@@ -208,9 +211,7 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     # step before in the sampled loop, the same step where it is predicted or algebraic.
     lag = int(getattr(controller, "estimate_lag", 1))
     est[:n - lag] = buf[lag:, _NCOL:]
-    if status == "diverged":
-        # Rows since the last passed check may hold a state already gone bad (or MuJoCo's reset).
-        log[last_good + 1:] = np.nan
-        est[last_good + 1 - lag:] = np.nan
+    # A diverged run stopped right after its bad step k: row k (the state before it, checked
+    # healthy after step k - 1) is its last row, and no later row was written.
     return LoopResult(log, est, n_steps, status, diverged_at, reason, fast is not None,
                       compile_s)

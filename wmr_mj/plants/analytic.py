@@ -175,7 +175,15 @@ class AnalyticPlant:
         return tuple(float(v) for v in self._s)
 
     def health(self) -> str | None:
-        for v in (self._s.tolist() if self.compiled else self._s):
+        """Called after every step: the common case is seven comparisons (each false for NaN,
+        infinity and anything beyond the bound)."""
+        s = self._s.tolist() if self.compiled else self._s
+        x, y, phi, thr, thl, wr, wl = s
+        L = _LIMIT
+        if (abs(x) <= L and abs(y) <= L and abs(phi) <= L and abs(thr) <= L and abs(thl) <= L
+                and abs(wr) <= L and abs(wl) <= L):
+            return None
+        for v in s:
             if not math.isfinite(v):
                 return "non-finite state"
             if abs(v) > _LIMIT:

@@ -53,7 +53,9 @@ class Plant(Protocol):
         ...
 
     def health(self) -> str | None:
-        """None while the simulation is sound; otherwise why it is not (NaN, a solver warning)."""
+        """None while the simulation is sound; otherwise why it is not (NaN, a solver warning).
+        Called after every step (a divergence is dated to its step): keep the common case
+        cheap."""
         ...
 
     @property

@@ -79,7 +79,10 @@ class MujocoPlant:
         self._qpos, self._qvel, self._qacc = d.qpos, d.qvel, d.qacc
         self._ctrl, self._qfrc = d.ctrl, d.qfrc_applied
         self._sens = d.sensordata
-        self._warn = [d.warning[int(w)] for w in _BAD_WARNINGS]
+        # A live view of MuJoCo's warning counters from the first bad one to the last: any()
+        # over it is health()'s per-step test, which then looks at which one.
+        bad = sorted(int(w) for w in _BAD_WARNINGS)
+        self._warn_span = memoryview(d.warning.number)[bad[0]:bad[-1] + 1]
         self._env_geoms = np.array(
             [i for i in range(m.ngeom) if (m.geom(i).name or "").startswith(env_geom_prefix)],
             dtype=int)
@@ -274,19 +277,58 @@ class MujocoPlant:
         return self._contact_events
 
     def health(self) -> str | None:
-        for w in self._warn:
-            if w.number > 0:
-                detail = f": {_WARNINGS[-1]}" if _WARNINGS else ""
-                return f"MuJoCo instability warning{detail}"
+        """Called after every step: the common case costs a scan of three counters and four
+        finiteness tests."""
         o = self.obs
-        if not (math.isfinite(o.x) and math.isfinite(o.y) and math.isfinite(o.wr)
-                and math.isfinite(o.wl)):
+        isfinite = math.isfinite
+        if not any(self._warn_span) and isfinite(o.x) and isfinite(o.y) and isfinite(o.wr) \
+                and isfinite(o.wl):
+            return None
+        for w in _BAD_WARNINGS:
+            stat = self.data.warning[int(w)]
+            if stat.number > 0:
+                return instability_reason(self.model, w, int(stat.lastinfo))
+        if not (isfinite(o.x) and isfinite(o.y) and isfinite(o.wr) and isfinite(o.wl)):
             return "non-finite state"
         return None
 
     def qpos(self) -> np.ndarray:
         """A copy of the full configuration (for rendering a frame later)."""
         return self.data.qpos.copy()
+
+
+_QUANTITY = {mujoco.mjtWarning.mjWARN_BADQACC: "acceleration",
+             mujoco.mjtWarning.mjWARN_BADQVEL: "velocity",
+             mujoco.mjtWarning.mjWARN_BADQPOS: "position"}
+# The robot's joints in words (models/wmr/wmr.xml); a joint a decorator added keeps its name.
+_JOINT_WORDS = {"wheel_right": "the right drive wheel", "wheel_left": "the left drive wheel",
+                "castor_swivel": "the castor's swivel", "castor_roll": "the castor wheel"}
+_FREE_DOF_WORDS = ("the chassis along x", "the chassis along y", "the chassis along z (up)",
+                   "the chassis about x (roll)", "the chassis about y (pitch)",
+                   "the chassis about z (yaw)")
+
+
+def instability_reason(model: mujoco.MjModel, warning: mujoco.mjtWarning, index: int) -> str:
+    """A MuJoCo bad-value warning in words: what went bad, of which part of the robot, then
+    MuJoCo's own message. `index` is the warning's lastinfo: a DOF (acceleration, velocity) or a
+    qpos address (position)."""
+    m = model
+    if warning == mujoco.mjtWarning.mjWARN_BADQPOS:
+        j = max((j for j in range(m.njnt) if m.jnt_qposadr[j] <= index), default=0,
+                key=lambda j: m.jnt_qposadr[j])
+        where = f"qpos {index}"
+        part = "the chassis' pose" if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else None
+    else:
+        j = int(m.dof_jntid[index]) if 0 <= index < m.nv else 0
+        where = f"DOF {index}"
+        off = index - int(m.jnt_dofadr[j])
+        part = (_FREE_DOF_WORDS[off] if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+                and 0 <= off < 6 else None)
+    name = m.joint(j).name or f"#{j}"
+    part = part or _JOINT_WORDS.get(name, f"joint {name}")
+    raw = f" (MuJoCo: {_WARNINGS[-1]})" if _WARNINGS else ""
+    return (f"MuJoCo instability warning: a NaN, infinite or huge {_QUANTITY[warning]} of "
+            f"{part} (joint {name}, {where}){raw}")
 
 
 def observe(q, v, s, phi: float, d: float, vr: int, vl: int, str_: int, stl: int
