@@ -56,13 +56,21 @@ def test_pd_afc_tracks_a_circle_within_2_cm_on_mujoco():
     assert r["metrics"]["collisions"] == 0
 
 
-def test_mujoco_with_the_paper_disturbance_ends_with_a_valid_report():
-    r = _run(plant="mujoco", duration=2.0)
-    assert r["status"] in ("ok", "diverged")
-    if r["status"] == "diverged":
-        assert 0.0 <= r["diverged_at"] <= 2.0 and r["reason"]
-    for key, value in r["metrics"].items():
-        assert value is None or isinstance(value, (int, float)), key
+@pytest.mark.parametrize("name,bad_step,joint", [
+    ("pd", 6, "the castor wheel (joint castor_roll, DOF 9)"),
+    ("afc", 4, "the right drive wheel (joint wheel_right, DOF 6)"),
+    ("pd-afc", 4, "the right drive wheel (joint wheel_right, DOF 6)"),
+])
+def test_mujoco_with_the_paper_disturbance_diverges_within_milliseconds(name, bad_step, joint):
+    # 10 kN m is some 850 times what a wheel's friction passes: the robot is thrown and MuJoCo's
+    # accelerations blow up within a few steps, whatever the controller (docs/paper-mapping.md).
+    r = _run(plant="mujoco", duration=0.2, **{"controller.name": name})
+    assert r["status"] == "diverged"
+    assert r["diverged_at"] == bad_step * 0.001 and r["timing"]["steps"] == bad_step
+    assert joint in r["reason"] and f"Time = {bad_step * 0.001:.4f}." in r["reason"]
+    assert r["reason"].startswith("the disturbance reached 10000 N m on a wheel")
+    assert all(v is None for k, v in r["metrics"].items() if k != "collisions")
+    assert r["before_divergence"]["span_s"] == pytest.approx([0.0, bad_step * 0.001])
 
 
 def _afc_at_rest(inertia: float, steps: int = 3000) -> np.ndarray:
@@ -86,13 +94,16 @@ def test_afc_recursion_stability_bound():
     m_s = ReducedModel(P).eigen_inertias[0]
     inside = _afc_at_rest(1.8 * m_s)
     outside = _afc_at_rest(2.2 * m_s, steps=400)
-    # Inside: the estimate locks on (its error is the one-step lag, ~ A w dt), no growth.
-    assert np.isfinite(inside).all()
-    assert np.abs(inside[-1000:]).max() < 1.0
-    # Outside: the error grows geometrically, by |1 - IN/M_s| = 1.2 a step.
+    # Inside: the estimate locks on; its error stays below the one-step lag A w dt (50 N m,
+    # 1 rad/s, 1 ms) throughout, and the disturbance is cancelled, not merely bounded.
+    assert np.isfinite(inside).all() and len(inside) == 2999
+    assert np.abs(inside).max() < 50.0 * 1.0 * 0.001
+    # Outside: every step of the 400 runs (1e30 is far from the plant's 1e150 bound), and the
+    # error grows geometrically by |1 - IN/M_s| = 1.2 a step once the transient has passed.
+    assert np.isfinite(outside).all() and len(outside) == 399
     e = np.abs(outside[:, 0])
-    e = e[np.isfinite(e)]
-    assert e[-1] > 1e6 * max(e[5], 1e-12) or len(e) < 399
+    np.testing.assert_allclose(e[101:] / e[100:-1], 1.2, rtol=1e-6)
+    assert e[-1] > 1e25 * e[5]
 
 
 def test_same_scenario_and_seed_give_identical_metrics():

@@ -252,4 +252,9 @@ def test_error_beyond_the_bound_ends_the_run_as_diverged():
     r = run_scenario(sc, None, rerun=False, progress=False)
     assert r["status"] == "diverged" and "max_error" in r["reason"]
     assert 0 < r["diverged_at"] < 5.0
-    assert r["metrics"]["max_pos"] <= 10.0 * math.sqrt(2) + 1.0
+    # No figure for the run; its rows before the bad step, filed apart, all passed the bound
+    # (checked every step, per axis).
+    assert r["metrics"]["max_pos"] is None
+    before = r["before_divergence"]
+    assert before["span_s"] == pytest.approx([0.0, r["diverged_at"]])
+    assert 5.0 < before["metrics"]["max_pos"] <= 10.0 * math.sqrt(2)

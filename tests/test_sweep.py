@@ -5,6 +5,7 @@ Small on purpose: the analytic plant, 1 s runs of the paper's circle at the pape
 """
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -227,6 +228,17 @@ def test_friction_limit_study_on_a_tiny_grid(tmp_path, capsys):
     assert "## Where MuJoCo parts from the ideal model" in md
     assert "## Net wheel torque on MuJoCo" in md
     assert (out / "sweep.png").exists()
+    # The diverged run has no figure in sweep.csv; the study's net torque "to the divergence"
+    # is that of its rows before the bad step, filed apart in metrics.json.
+    diverged = next(r for r in rows if (r["disturbance.amplitude"], r["plant"]) == (
+        "1000.0", "mujoco"))
+    assert diverged["rms_pos"] == "" and diverged["effort_rms"] == ""
+    before = json.loads((out / diverged["run"] / "metrics.json").read_text())[
+        "before_divergence"]["metrics"]
+    net = next(ln for ln in md.split("## Net wheel torque on MuJoCo")[1].splitlines()
+               if ln.startswith("| controller.name=pd-afc, plant=mujoco |"))
+    assert (f"| 1e+03 | {before['net_torque_p99']:.3g} / {before['net_torque_max']:.3g} |"
+            in net)
 
 
 def test_plan_grid_raises_input_error_for_a_bad_csv_path(tmp_path):

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from wmr_mj.divergence import reported
 from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.completeness import check_run
 from wmr_mj.outputs.folder import FolderLock
@@ -64,7 +65,9 @@ def summary_row(sc: dict[str, Any], doc: dict[str, Any]) -> dict[str, Any]:
     row = {"trajectory": Path(sc["trajectory"]["name"]).stem,
            "controller": sc["controller"]["name"], "disturbance": sc["disturbance"]["name"],
            "plant": sc["plant"], "status": doc["status"], "diverged_at": doc["diverged_at"]}
-    row.update({k: doc["metrics"].get(k) for k in METRIC_KEYS})
+    # Through `reported`: no figure of a run that did not finish, even from an older file.
+    m = reported(doc["status"], doc.get("metrics") or {})
+    row.update({k: m.get(k) for k in METRIC_KEYS})
     row["reference"] = doc.get("reference")  # for the report; not a summary.csv column
     return row
 
@@ -157,7 +160,8 @@ def terminate_pool(pool: cf.ProcessPoolExecutor) -> None:
 
 
 class BatchProgress:
-    """`[ 7/36] circle-pd-afc-paper-mujoco: ok  rms_pos=...` per finished run, on stderr."""
+    """`[ 7/36] circle-pd-afc-none-mujoco: ok, rms_pos=...` per finished run (`diverged at
+    0.004 s` for one that diverged), on stderr."""
 
     def __init__(self, stream=None) -> None:
         self.stream = stream or sys.stderr  # looked up now, so that a test can capture it
@@ -167,11 +171,15 @@ class BatchProgress:
         elapsed = time.perf_counter() - self.t0
         if row is None:
             msg = f"[{done:>2}/{total}] {what}"
-        else:
+        elif row["status"] == "ok":
             rms = row.get("rms_pos")
             rms_s = f"{rms:.4g} m" if isinstance(rms, float) else "n/a"
-            extra = f" at {row['diverged_at']:.3f} s" if row["status"] == "diverged" else ""
-            msg = f"[{done:>2}/{total}] {what}: {row['status']}{extra}, rms_pos={rms_s}"
+            msg = f"[{done:>2}/{total}] {what}: ok, rms_pos={rms_s}"
+        else:
+            # No figure for a run that did not finish: its status and when.
+            extra = (f" at {row['diverged_at']:.3f} s" if row["status"] == "diverged"
+                     and row.get("diverged_at") is not None else "")
+            msg = f"[{done:>2}/{total}] {what}: {row['status']}{extra}"
         print(f"{msg}  ({elapsed:.0f} s)", file=self.stream, flush=True)
 
 

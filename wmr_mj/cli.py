@@ -176,15 +176,27 @@ def _cmd_run(a: argparse.Namespace) -> int:
     if a.video:
         require_offscreen_rendering()  # before the run, not after it
     res = run_scenario(sc, out, rerun=a.rerun, video=a.video)
-    m = res["metrics"]
+    print(result_line(label(sc), res, out))
     status = res["status"]
-    extra = f" at t={res['diverged_at']:.3f} s ({res['reason']})" if status == "diverged" else ""
-    print(f"{label(sc)}: {status}{extra}; rms_pos={m['rms_pos']:.4g} m, "
-          f"max_pos={m['max_pos']:.4g} m, effort_rms={m['effort_rms']:.4g} N m; "
-          f"{res['timing']['realtime_factor']:.1f}x real time -> {out}")
     if status == "interrupted":
         return 130
     return 1 if (a.strict and status != "ok") else 0
+
+
+def result_line(name: str, res: dict[str, Any], out: Path) -> str:
+    """`run`'s one line: the figures of a finished run; for any other, only its status, when
+    it stopped and why (a run that did not finish has no result figures)."""
+    from wmr_mj.divergence import time_text
+
+    status = res["status"]
+    if status == "ok":
+        m = res["metrics"]
+        return (f"{name}: ok; rms_pos={m['rms_pos']:.4g} m, max_pos={m['max_pos']:.4g} m, "
+                f"effort_rms={m['effort_rms']:.4g} N m; "
+                f"{res['timing']['realtime_factor']:.1f}x real time -> {out}")
+    dt = float(res["scenario"]["dt"])
+    t = res["diverged_at"] if status == "diverged" else res["timing"]["steps"] * dt
+    return f"{name}: {status} at t={time_text(t, dt)} s ({res['reason']}) -> {out}"
 
 
 def _cmd_validate(a: argparse.Namespace) -> int:

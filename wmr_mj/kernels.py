@@ -173,8 +173,8 @@ def _mujoco_refine(ma, da, ctrl, qacc, ix, tr, tl, resp):
 
 @_jit
 def _too_far(ref, k, ob, max_error):
-    # ref[k, i], not a row view ref[k]: run every step, a view's reference counting would cost
-    # the analytic kernel a tenth of its step.
+    # ref[k, i], not a row view ref[k]: this runs every step, and a view's reference counting
+    # costs more than the test.
     return not (abs(ref[k, 0] - ob[4]) <= max_error and abs(ref[k, 1] - ob[5]) <= max_error)
 
 
@@ -254,8 +254,8 @@ def analytic_chunk(k0, k1, s, kc, dt, limit, ob, g, st, tab, ref, dist, noise, n
         ob[10], ob[11] = tau_r, tau_l
         _sense(k, ob, noise, noisy, ba, bt)
         # AnalyticPlant.health, then the error bound, every step. One comparison a value
-        # (false for NaN and infinity as for anything beyond the bound), written out: a loop
-        # over s costs the kernel several per cent.
+        # (false for NaN and infinity as for anything beyond the bound), written out: cheaper
+        # than a loop over s.
         if not (abs(s[0]) <= limit and abs(s[1]) <= limit and abs(s[2]) <= limit
                 and abs(s[3]) <= limit and abs(s[4]) <= limit and abs(s[5]) <= limit
                 and abs(s[6]) <= limit):

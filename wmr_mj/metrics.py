@@ -2,7 +2,8 @@
 
 Computed at the full control rate (recordings and timeseries.npz may be decimated; metrics never
 are). Errors are reference minus actual for the tracked point P. Over a diverged run, only the
-rows before the divergence count.
+rows before the divergence count, and the runner files them under `before_divergence`, never as
+the run's result (wmr_mj/divergence.py).
 
 Beyond the contract's METRIC_KEYS (the columns of summary.csv and sweep.csv), metrics.json holds
 `net_torque_p99` and `net_torque_max`: the 99th percentile and the maximum over the run of

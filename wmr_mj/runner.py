@@ -14,6 +14,7 @@ import numpy as np
 
 from wmr_mj import __version__
 from wmr_mj.build import RunParts, build
+from wmr_mj.divergence import before_divergence, explained, friction_note, reported
 from wmr_mj.errors import OutputError
 from wmr_mj.loop import LoopResult, run_loop
 from wmr_mj.metrics import compute_metrics
@@ -152,6 +153,8 @@ def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, 
         clearance=env.distance if env is not None else None,
         footprint=(p.chassis_rear, p.chassis_front, p.chassis_half_width),
         has_afc=parts.controller.afc)
+    if res.status == "diverged":
+        res.reason = explained(res.reason, friction_note(sc["plant"], p, parts.dist, res.steps))
     result = {
         "status": res.status,
         "diverged_at": res.diverged_at,
@@ -159,7 +162,10 @@ def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, 
         "scenario": sc,
         # the path's own timing, which a period or speed of 0 in the scenario leaves implicit
         "reference": timing_summary(parts.reference),
-        "metrics": metrics,
+        # A run that did not finish has no result figures (wmr_mj/divergence.py).
+        "metrics": reported(res.status, metrics),
+        **({"before_divergence": before_divergence(ts["t"], metrics)}
+           if res.status == "diverged" else {}),
         # wall_s is the whole loop, the one-time load of its compiled kernels (compile_s)
         # included: what a user waits for.
         "timing": {"wall_s": wall, "steps": res.steps,

@@ -230,12 +230,16 @@ def _net_torque_stats(run_dir: Path) -> tuple[float, float] | None:
     # two numbers a run.
     # Both files only once they pass their checksums (outputs/completeness.py).
     try:
-        m = read_metrics(run_dir)["metrics"]
+        doc = read_metrics(run_dir)
+        m = doc["metrics"]
     except (Incomplete, KeyError):
         return None
     try:
+        if doc.get("status") == "diverged":
+            # Not a result of the run: its rows up to the divergence, filed apart.
+            m = (doc.get("before_divergence") or {}).get("metrics", m)
         p99, peak = m["net_torque_p99"], m["net_torque_max"]
-    except (KeyError, TypeError):
+    except (KeyError, TypeError, AttributeError):
         p99 = peak = None
     if p99 is None or peak is None:
         # A folder written before these metrics existed holds a full-rate npz: compute them so.

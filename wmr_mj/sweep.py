@@ -41,6 +41,7 @@ from typing import Any
 from wmr_mj.argtypes import positive_float, positive_int
 from wmr_mj.batch import terminate_pool
 from wmr_mj.dask_cluster import DEFAULT_TIMEOUT, close, connect
+from wmr_mj.divergence import reported
 from wmr_mj.errors import MAX_RUNS, MAX_SEED, InputError, OutputError
 from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.files import check_out_dir
@@ -366,7 +367,9 @@ def row_of(task: Task, doc: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = dict(task.values)
     row.update({"repeat": task.repeat, "seed": task.seed, "status": doc["status"],
                 "diverged_at": doc.get("diverged_at")})
-    row.update({k: doc.get("metrics", {}).get(k) for k in METRIC_KEYS})
+    # Through `reported`: no figure of a run that did not finish, even from an older file.
+    m = reported(doc["status"], doc.get("metrics") or {})
+    row.update({k: m.get(k) for k in METRIC_KEYS})
     row["run"] = task.name
     return row
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from wmr_mj.divergence import reported
 from wmr_mj.outputs.files import atomic_write_text
 
 # What the paper claims, and the thresholds by which the report judges each claim (ours: the
@@ -80,10 +81,26 @@ def _find(rows, **kw) -> dict[str, Any] | None:
 
 def _fmt(v: Any) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
+        return "—"
     if isinstance(v, float):
         return f"{v:.3g}"
     return str(v)
+
+
+def _outcome(r: dict[str, Any]) -> str:
+    """A run's rms_pos as a claim may quote it: the figure of a finished run, otherwise how it
+    ended (a run that did not finish has no error figure)."""
+    if r["status"] == "ok":
+        return f"{_fmt(r['rms_pos'])} m RMS"
+    if r["status"] == "diverged" and r.get("diverged_at") is not None:
+        return f"diverged at {r['diverged_at']:.3f} s"
+    return str(r["status"])
+
+
+def _below(r: dict[str, Any], limit: float) -> bool:
+    """Whether a finished run's rms_pos is a number below `limit` (never for any other run)."""
+    v = r.get("rms_pos")
+    return r["status"] == "ok" and isinstance(v, (int, float)) and v < limit
 
 
 def claims(traj: str, plant: str, rows: Sequence[dict[str, Any]],
@@ -95,38 +112,35 @@ def claims(traj: str, plant: str, rows: Sequence[dict[str, Any]],
     pa1 = _find(rows, trajectory=traj, plant=plant, controller="pd-afc", disturbance="paper")
     af0 = _find(rows, trajectory=traj, plant=plant, controller="afc", disturbance="none")
     if pd0 and pa0:
-        ok = (pd0["status"] == "ok" and pa0["status"] == "ok"
+        # A run that did not finish has no figure (null): it neither drifts nor tracks.
+        ok = (_below(pd0, math.inf) and _below(pa0, math.inf)
               and pd0["rms_pos"] > DRIFT_FACTOR * max(pa0["rms_pos"], 1e-12))
         out.append(f"*PD drifts even without disturbance*: **{'holds' if ok else 'does not hold'}**"
-                   f" — PD {_fmt(pd0['rms_pos'])} m RMS against PD-AFC {_fmt(pa0['rms_pos'])} m"
+                   f" — PD {_outcome(pd0)} against PD-AFC {_outcome(pa0)}"
                    f" (criterion: more than {DRIFT_FACTOR:g}×).")
     if af0:
         log = logs.get((traj, "afc", "none", plant))
         start = rest = math.nan
-        if log is not None:
+        if log is not None and af0["status"] == "ok":
             e = _err(log)
             e = e[np.isfinite(e)]
             k = max(1, int(len(e) * START_FRACTION))
             if len(e) > k:
                 start = float(np.sqrt(np.mean(e[:k] ** 2)))
                 rest = float(np.sqrt(np.mean(e[k:] ** 2)))
-        small = af0["status"] == "ok" and af0["rms_pos"] < SMALL_ERROR
+        small = _below(af0, SMALL_ERROR)
         early = start > rest
         verdict = "holds" if small and early else "partly holds" if small or early else \
             "does not hold"
+        split = (f"; RMS over the first {START_FRACTION:.0%} of the run {_fmt(start)} m, over "
+                 f"the rest {_fmt(rest)} m" if af0["status"] == "ok" else "")
         out.append(f"*AFC has small errors, mostly at the start*: **{verdict}** — AFC "
-                   f"{_fmt(af0['rms_pos'])} m RMS ({af0['status']}; small means < "
-                   f"{SMALL_ERROR:g} m); RMS over the first {START_FRACTION:.0%} of the run "
-                   f"{_fmt(start)} m, over the rest {_fmt(rest)} m.")
+                   f"{_outcome(af0)} (small means < {SMALL_ERROR:g} m){split}.")
     if pa0 and pa1:
-        ok = all(r["status"] == "ok" and r["rms_pos"] < ZERO_ERROR for r in (pa0, pa1))
-        # A run that diverged within milliseconds has an RMS over a handful of rows: say so
-        # instead of printing a number that looks like perfect tracking.
-        d1 = (f"diverged at {pa1['diverged_at']:.3f} s" if pa1["status"] == "diverged"
-              else f"{_fmt(pa1['rms_pos'])} m")
+        ok = _below(pa0, ZERO_ERROR) and _below(pa1, ZERO_ERROR)
         out.append(f"*PD-AFC keeps errors at zero, with and without disturbance*: "
-                   f"**{'holds' if ok else 'does not hold'}** — {_fmt(pa0['rms_pos'])} m without,"
-                   f" {d1} with the disturbance (zero means < {ZERO_ERROR:g} m RMS).")
+                   f"**{'holds' if ok else 'does not hold'}** — {_outcome(pa0)} without,"
+                   f" {_outcome(pa1)} with the disturbance (zero means < {ZERO_ERROR:g} m RMS).")
     return out
 
 
@@ -210,8 +224,9 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
     for r in rows:
         status = r["status"] + (f" at {r['diverged_at']:.3f} s" if r["status"] == "diverged"
                                 else "")
+        shown = reported(r["status"], r)  # "—" for every figure of a run that did not finish
         lines.append("| " + " | ".join([r["trajectory"], r["controller"], r["disturbance"],
-                                        r["plant"], status] + [_fmt(r[k]) for k in (
+                                        r["plant"], status] + [_fmt(shown.get(k)) for k in (
                                             "rms_x", "rms_y", "rms_pos", "max_x", "max_y",
                                             "max_pos", "rms_heading", "effort_rms",
                                             "collisions")]) + " |")
