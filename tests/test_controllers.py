@@ -56,15 +56,12 @@ def test_pd_afc_tracks_a_circle_within_2_cm_on_mujoco():
     assert r["metrics"]["collisions"] == 0
 
 
-@pytest.mark.parametrize("name,bad_step,joint", [
-    ("pd", 6, "the castor wheel (joint castor_roll, DOF 9)"),
-    ("afc", 4, "the right drive wheel (joint wheel_right, DOF 6)"),
-    ("pd-afc", 4, "the right drive wheel (joint wheel_right, DOF 6)"),
-])
-def test_mujoco_with_the_paper_disturbance_diverges_within_milliseconds(name, bad_step, joint):
+@pytest.mark.parametrize("name", ["pd", "afc", "pd-afc"])
+def test_mujoco_with_the_paper_disturbance_diverges_within_milliseconds(name):
     # 10 kN m is some 850 times what a wheel's friction passes: the robot is thrown and MuJoCo's
     # accelerations blow up within a few steps, whatever the controller (docs/paper-mapping.md).
     r = _run(plant="mujoco", duration=0.2, **{"controller.name": name})
+    bad_step, joint = 4, "the right drive wheel (joint wheel_right, DOF 6)"
     assert r["status"] == "diverged"
     assert r["diverged_at"] == bad_step * 0.001 and r["timing"]["steps"] == bad_step
     assert joint in r["reason"] and f"Time = {bad_step * 0.001:.4f}." in r["reason"]

@@ -15,7 +15,8 @@ from wmr_mj.build import build
 from wmr_mj.cli import main
 from wmr_mj.loop import run_loop
 from wmr_mj.metrics import METRIC_KEYS
-from wmr_mj.params import friction_torque_limit, robot_params
+from wmr_mj.model import friction_bound
+from wmr_mj.params import robot_params
 from wmr_mj.runner import run_scenario
 from wmr_mj.scenario import resolve
 
@@ -51,9 +52,9 @@ def test_the_default_run_says_why_it_diverged_and_reports_no_figure(tmp_path):
     for figure in ("rms_pos", "max_pos", "effort_rms", "real time"):
         assert figure not in line
     # The reason in words: both torques, their ratio, where to read more, the joint by name.
-    bound = friction_torque_limit(robot_params(None))
+    bound = friction_bound(robot_params(None))
     assert f"the disturbance reached 10000 N m on a wheel, {10000 / bound:.0f}x the " \
-           f"{bound:.3g} N m that a drive wheel's friction with the floor can pass" in line
+           f"{bound:#.3g} N m that a drive wheel's friction with the floor can pass" in line
     assert "docs/paper-mapping.md" in line
     assert "the right drive wheel (joint wheel_right, DOF 6)" in line
     assert doc["reason"] in line
@@ -109,7 +110,8 @@ def test_paper_summary_and_report_show_no_figure_for_a_diverged_run(tmp_path):
     cfg = tmp_path / "base.toml"
     cfg.write_text('[trajectory]\nname = "circle"\nperiod = 360.0\n')
     assert main(["paper", "--duration", "0.5", "--trajectories", "circle", "--controllers",
-                 "pd-afc", "--jobs", "1", "--config", str(cfg), "--out", str(out)]) == 0
+                 "pd-afc", "--disturbances", "none,paper", "--jobs", "1", "--config", str(cfg),
+                 "--out", str(out)]) == 0
     rows = {(r["controller"], r["disturbance"], r["plant"]): r
             for r in csv.DictReader((out / "summary.csv").open())}
     assert len(rows) == 4
@@ -191,11 +193,29 @@ def test_an_older_metrics_json_does_not_bring_figures_back():
     assert row["collisions"] == 0
 
 
-def test_a_run_that_diverges_without_writing_is_reported_alike():
+def test_a_run_that_writes_nothing_is_dated_and_explained_alike():
     r = run_scenario(resolve(overrides={"duration": 0.1, "controller.name": "pd",
                                         "trajectory.period": 360.0}), None, rerun=False,
                      progress=False)
-    assert r["status"] == "diverged"
-    # PD's first bad step is the castor's: named as such.
-    assert "the castor wheel (joint castor_roll, DOF 9)" in r["reason"]
+    assert r["status"] == "diverged" and r["reason"].startswith("the disturbance reached")
     assert r["diverged_at"] == pytest.approx(_mujoco_time(r["reason"]), abs=1e-9)
+    assert r["metrics"]["rms_pos"] is None and r["before_divergence"]["metrics"]["rms_pos"] > 0
+
+
+@pytest.mark.parametrize("warning,index,words", [
+    ("mjWARN_BADQACC", 6, "acceleration of the right drive wheel (joint wheel_right, DOF 6)"),
+    ("mjWARN_BADQACC", 7, "acceleration of the left drive wheel (joint wheel_left, DOF 7)"),
+    ("mjWARN_BADQVEL", 9, "velocity of the castor wheel (joint castor_roll, DOF 9)"),
+    ("mjWARN_BADQVEL", 2, "velocity of the chassis along z (up) (joint root, DOF 2)"),
+    ("mjWARN_BADQACC", 4, "acceleration of the chassis about y (pitch) (joint root, DOF 4)"),
+    ("mjWARN_BADQPOS", 5, "position of the chassis' pose (joint root, qpos 5)"),
+    ("mjWARN_BADQPOS", 9, "position of the castor's swivel (joint castor_swivel, qpos 9)"),
+])
+def test_mujoco_warnings_name_the_part_of_the_robot(warning, index, words):
+    import mujoco
+
+    from wmr_mj.plants.mujoco_plant import instability_reason
+
+    model = build(resolve(overrides={"duration": 0.01})).plant.model
+    reason = instability_reason(model, getattr(mujoco.mjtWarning, warning), index)
+    assert reason.startswith(f"MuJoCo instability warning: a NaN, infinite or huge {words}")

@@ -33,7 +33,10 @@ def test_a_reference_offset_into_the_island_collides():
                             "plant": "mujoco", "disturbance.name": "none"})
     r = run_scenario(sc, None, rerun=False, progress=False)
     assert r["metrics"]["collisions"] > 0
-    assert r["metrics"]["min_clearance"] < 0.1
+    # Driven into the island until MuJoCo gives up: no clearance figure for the run, but its
+    # rows before the divergence came within 0.1 m.
+    assert r["status"] == "diverged" and r["metrics"]["min_clearance"] is None
+    assert r["before_divergence"]["metrics"]["min_clearance"] < 0.1
 
 
 def test_plan_command_writes_path_figure_and_summary(tmp_path):

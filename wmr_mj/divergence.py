@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from wmr_mj.params import RobotParams, friction_torque_limit
+from wmr_mj.params import friction_torque_limit
 
 # Metrics that count what happened, true of the part that ran: kept for every status.
 FACT_KEYS = ("collisions",)
@@ -49,26 +49,39 @@ def time_text(t: float, dt: float) -> str:
 
 
 def _num(v: float) -> str:
-    return f"{v:.0f}" if abs(v) >= 100 else f"{v:.3g}"
+    return f"{v:.0f}" if abs(v) >= 100 else f"{v:#.3g}"
 
 
-def friction_note(plant: str, params: RobotParams, dist: np.ndarray, steps: int) -> str | None:
-    """Why a MuJoCo run diverged, in words, when the disturbance it met (up to and including
-    its bad step, `steps` the steps before it) exceeded what a drive wheel's friction can pass
-    to the floor; None otherwise (the ideal model has no friction limit)."""
-    if plant != "mujoco" or dist is None or not len(dist):
+def plant_friction_bound(plant: Any) -> float | None:
+    """What a drive wheel's friction can pass to this plant's floor, N m (mu N r with the mu and
+    g of its compiled model, as model.friction_bound); None for a plant without friction (the
+    ideal model)."""
+    if getattr(plant, "name", None) != "mujoco":
+        return None
+    from wmr_mj.model import wheel_floor_friction
+
+    m = plant.model
+    return friction_torque_limit(plant.params, g=float(-m.opt.gravity[2]),
+                                 mu=wheel_floor_friction(m))
+
+
+def friction_note(bound: float | None, dist: np.ndarray | None, steps: int) -> str | None:
+    """Why a run diverged, in words, when the disturbance it met (up to and including its bad
+    step, `steps` the steps before it) exceeded `bound`, what a drive wheel's friction can pass
+    to the floor; None otherwise, and for a plant without a bound."""
+    if bound is None or not bound > 0 or dist is None or not len(dist):
         return None
     applied = np.abs(dist[: steps + 1])
     applied = applied[np.isfinite(applied)]
     if not applied.size:
         return None
     peak = float(applied.max())
-    bound = friction_torque_limit(params)
-    if not (bound > 0 and peak > bound):
+    if not peak > bound:
         return None
     return (f"the disturbance reached {_num(peak)} N m on a wheel, {_num(peak / bound)}x the "
             f"{_num(bound)} N m that a drive wheel's friction with the floor can pass "
-            f"(mu N r), so the wheels slip; see {MAPPING}, \"{MAPPING_SECTION}\"")
+            f"(mu N r): more torque than the floor can take (see {MAPPING}, "
+            f"\"{MAPPING_SECTION}\")")
 
 
 def explained(reason: str | None, note: str | None) -> str | None:

@@ -14,7 +14,13 @@ import numpy as np
 
 from wmr_mj import __version__
 from wmr_mj.build import RunParts, build
-from wmr_mj.divergence import before_divergence, explained, friction_note, reported
+from wmr_mj.divergence import (
+    before_divergence,
+    explained,
+    friction_note,
+    plant_friction_bound,
+    reported,
+)
 from wmr_mj.errors import OutputError
 from wmr_mj.loop import LoopResult, run_loop
 from wmr_mj.metrics import compute_metrics
@@ -154,7 +160,8 @@ def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, 
         footprint=(p.chassis_rear, p.chassis_front, p.chassis_half_width),
         has_afc=parts.controller.afc)
     if res.status == "diverged":
-        res.reason = explained(res.reason, friction_note(sc["plant"], p, parts.dist, res.steps))
+        res.reason = explained(res.reason, friction_note(
+            plant_friction_bound(parts.plant), parts.dist, res.steps))
     result = {
         "status": res.status,
         "diverged_at": res.diverged_at,

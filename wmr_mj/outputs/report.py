@@ -241,18 +241,19 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
         for t, dist, fig in figures:
             if t == traj:
                 lines += [f"![{traj}, disturbance {dist}]({fig})", ""]
-    # The paper robot's figures, from the function the runs' reasons use (not typed in here).
-    from wmr_mj.params import friction_torque_limit, robot_params
+    # The paper robot's figures, computed as the friction-limit study computes them.
+    from wmr_mj.model import friction_bound
+    from wmr_mj.params import robot_params, static_wheel_load
 
     paper_robot = robot_params(None)
-    bound = friction_torque_limit(paper_robot)
-    load = bound / (paper_robot.friction * paper_robot.r)
+    bound = friction_bound(paper_robot)
     lines += [
         "## Why the plants differ", "",
         "On the ideal model nothing limits the torque a wheel can pass to the ground. On MuJoCo a "
-        f"drive wheel of the paper's robot carries about {load:.0f} N and friction passes at most "
-        f"about {bound:.3g} N m; the paper's 10 kN m disturbance is some {1e4 / bound:.0f} times "
-        "more, so the wheels slip at once. A slipping "
+        f"drive wheel of the paper's robot carries about {static_wheel_load(paper_robot):.0f} N "
+        f"and friction passes at most about {bound:.3g} N m; the paper's 10 kN m disturbance is "
+        f"some {1e4 / bound:.0f} times more: the robot is thrown off the floor, or its wheels "
+        "slip. A slipping "
         "wheel's inertia is its own 0.008 kg m², far below IN/2, and the AFC recursion diverges. "
         "On the ideal model the sampled AFC loop's turning mode has a bandwidth of about 1 rad/s "
         "(the disturbance's frequency) with the paper's IN, so the disturbance is only partly "
