@@ -204,6 +204,10 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     if fast is not None:
         fast.sync()
     k = steps.k
+    if status == "diverged" and reason == unsolved():
+        # Step k found no torques, so it has no row: the Python loop writes none, the compiled
+        # one had begun it (after sync, which reads the IN of step k from it).
+        buf[k] = np.nan
     n_steps = k + 1 if status == "ok" else k
     log = buf[:, :_NCOL]
     est = np.full((n, 2), np.nan)
