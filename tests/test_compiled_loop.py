@@ -30,11 +30,10 @@ CASES = {
     "mujoco-max-error": {"plant": "mujoco", "controller.name": "pd", "disturbance.name": "none",
                          "duration": 1.0, "divergence.max_error": 1e-4},
     "analytic-pd-paper": {"plant": "analytic", "controller.name": "pd", "duration": 2.0},
-    # Non-finite at once, then finite but beyond the analytic plant's 1e150 bound.
-    "analytic-nonfinite-diverges": {"plant": "analytic", "disturbance.amplitude": 1e300,
-                                    "duration": 0.2},
-    "analytic-beyond-diverges": {"plant": "analytic", "disturbance.amplitude": 1e120,
-                                 "duration": 0.2},
+    # Non-finite at once, then finite but beyond the analytic plant's 1e150 bound (amplitudes
+    # past the scenario's bounds, set on the disturbance table: DIST_SCALE).
+    "analytic-nonfinite-diverges": {"plant": "analytic", "duration": 0.2},
+    "analytic-beyond-diverges": {"plant": "analytic", "duration": 0.2},
     "analytic-afc-noise": {"plant": "analytic", "controller.name": "afc", "duration": 2.0,
                            "sensors.accel_noise_std": 0.01, "sensors.torque_noise_std": 0.1},
     # The AFC loop's options: closed algebraically, the model IN, the linear prediction.
@@ -44,8 +43,7 @@ CASES = {
                                     "controller.afc_predict": "linear", "duration": 2.0,
                                     "sensors.torque_bias": 0.1, **_SLOW_CIRCLE},
     "analytic-algebraic-nonfinite-diverges": {"plant": "analytic", "duration": 0.2,
-                                              "controller.afc_loop": "algebraic",
-                                              "disturbance.amplitude": 1e300},
+                                              "controller.afc_loop": "algebraic"},
     # Its first step takes Newton iterations (the disturbance alone makes a wheel slip).
     "mujoco-algebraic-paper": {"plant": "mujoco", "controller.afc_loop": "algebraic",
                                "duration": 0.5, **_SLOW_CIRCLE},
@@ -65,8 +63,16 @@ CASES = {
 }
 
 
+# The loops must agree on any disturbance a plant is given, beyond what a scenario may ask for
+# (its amplitude is bounded): these cases scale the paper's 10 kN m table after the build.
+DIST_SCALE = {"analytic-nonfinite-diverges": 1e296, "analytic-beyond-diverges": 1e116,
+              "analytic-algebraic-nonfinite-diverges": 1e296}
+
+
 def _run(overrides: dict, compiled: bool, **kw):
     parts = build(resolve(overrides=overrides))
+    name = next((k for k, v in CASES.items() if v is overrides), None)
+    parts.dist *= DIST_SCALE.get(name, 1.0)
     res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors,
                    parts.n, max_error=float(parts.scenario["divergence"]["max_error"]),
                    compiled=compiled, **kw)
