@@ -285,20 +285,24 @@ def test_a_folder_where_a_file_must_go(tmp_path):
     (out / "timeseries.npz").mkdir(parents=True)
     (out / "timeseries.npz" / "x").write_text("in the way")
     r = _cli("run", "--plant", "analytic", "--duration", "0.5", "--out", str(out))
-    _one_line(r, 1, str(out / "timeseries.npz"), "Is a directory")
+    # Seen before the run starts: bad input (exit 2), nothing simulated.
+    _one_line(r, 2, str(out / "timeseries.npz"), "is a folder")
     _not_ok(out)
     _no_temp_files(out)
 
-    # Where the paper's summary must go, after its runs.
+    # Inside a run of the paper's, found only when that run clears its folder: a fault while
+    # writing (exit 1), after the progress lines.
     p = tmp_path / "p"
-    (p / "summary.csv").mkdir(parents=True)
+    (p / RUN / "timeseries.npz").mkdir(parents=True)
+    (p / RUN / "timeseries.npz" / "x").write_text("in the way")
     r = _cli(*PAPER, "--controllers", "pd", "--out", str(p))
     assert r.returncode == 1, r.stderr
     assert "Traceback" not in r.stderr
-    line = r.stderr.strip().splitlines()[-1]  # after the progress lines
-    assert line.startswith(f"wmr-mj: cannot write {p / 'summary.csv'}: Is a directory"), line
+    line = r.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"wmr-mj: cannot remove {p / RUN / 'timeseries.npz'}: Is a directory"
+                           ), line
     _no_temp_files(p)
-    assert check_run(p / RUN).problem is None  # the run itself is kept, complete
+    assert not (p / "summary.csv").exists()
 
 
 def _unshare_ok() -> bool:
