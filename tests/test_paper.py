@@ -69,3 +69,42 @@ def test_quick_drives_the_papers_paths_at_the_papers_speed(tmp_path):
         assert doc["scenario"]["duration"] == 60.0
         assert doc["reference"]["period"] > 359.99 and doc["reference"]["period"] <= 360.0
     assert "leaf 23.4 m in 360 s" in (out / "report.md").read_text()
+
+
+def test_paper_judges_the_zero_error_claim_reading_by_reading(tmp_path):
+    """Each reading's verdict in report.md quotes its own run (readings.csv), and the contact
+    physics section computes the paper amplitude's ratio to the friction bound."""
+    out = tmp_path / "paper"
+    assert main(["paper", "--duration", "2", "--trajectories", "circle", "--controllers",
+                 "pd,pd-afc", "--disturbances", "paper,feasible", "--plants", "analytic",
+                 "--jobs", "1", "--out", str(out)]) == 0
+    rows = {r["reading"]: r for r in csv.DictReader((out / "readings.csv").open())}
+    # The readings on the analytic plant (the MuJoCo one is left out with --plants analytic).
+    assert set(rows) == {"algebraic", "common", "differential", "model-linear"}
+    assert all(r["status"] == "ok" and r["plant"] == "analytic" for r in rows.values())
+    rms = {k: float(r["rms_pos"]) for k, r in rows.items()}
+    # The delay-free loop cancels the disturbance; the sampled loop does not; the model IN
+    # with a prediction comes within millimetres (docs/paper-mapping.md).
+    assert rms["algebraic"] < 1e-5
+    assert rms["model-linear"] < 1e-2
+    assert rms["common"] > 0.1 and rms["differential"] > 0.1
+    summary = {(r["controller"], r["disturbance"]): r
+               for r in csv.DictReader((out / "summary.csv").open())}
+    assert float(summary["pd-afc", "paper"]["rms_pos"]) > 0.1
+    report = (out / "report.md").read_text()
+    for name, r in rows.items():
+        verdict = "holds" if rms[name] < 0.01 else "does not hold"
+        line = next(ln for ln in report.splitlines() if ln.startswith(f"| {name} |"))
+        assert f"{float(r['rms_pos']):.3g} m RMS" in line and f"**{verdict}**" in line, line
+    sampled = next(ln for ln in report.splitlines() if ln.startswith("| sampled |"))
+    assert "**does not hold**" in sampled
+    from wmr_mj.model import friction_bound
+    from wmr_mj.params import robot_params
+
+    bound = friction_bound(robot_params(None))
+    assert f"is {10000 / bound:.0f}× the {bound:.3g} N m" in report
+    # PD-AFC against PD under the feasible disturbance, from their rows.
+    pd, pa = summary["pd", "feasible"], summary["pd-afc", "feasible"]
+    holds = float(pd["rms_pos"]) >= 10 * float(pa["rms_pos"])
+    assert (f"**{'holds' if holds else 'does not hold'}** — PD-AFC "
+            f"{float(pa['rms_pos']):.3g} m RMS") in report

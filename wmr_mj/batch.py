@@ -31,6 +31,8 @@ QUICK_DURATION = 60.0
 # The contract: the four keys, status, then the metric keys; diverged_at after them.
 SUMMARY_COLUMNS = ("trajectory", "controller", "disturbance", "plant", "status", *METRIC_KEYS,
                    "diverged_at")
+# readings.csv: the readings of the zero-error claim (wmr_mj/readings.py), one row each.
+READINGS_COLUMNS = ("reading", "trajectory", "plant", "status", *METRIC_KEYS, "diverged_at")
 
 
 def paper_matrix(duration: float, trajectories: Sequence[str] = TRAJECTORIES,
@@ -68,7 +70,9 @@ def summary_row(sc: dict[str, Any], doc: dict[str, Any]) -> dict[str, Any]:
     # Through `reported`: no figure of a run that did not finish, even from an older file.
     m = reported(doc["status"], doc.get("metrics") or {})
     row.update({k: m.get(k) for k in METRIC_KEYS})
-    row["reference"] = doc.get("reference")  # for the report; not a summary.csv column
+    # For the report; not summary.csv columns.
+    row["reference"] = doc.get("reference")
+    row["applied"] = doc.get("disturbance")
     return row
 
 

@@ -121,6 +121,11 @@ def _parser() -> argparse.ArgumentParser:
                          ("--disturbances", "none,paper,feasible"),
                          ("--plants", "mujoco,analytic")):
         pp.add_argument(flag, default=values, help=f"a subset of {values}")
+    from wmr_mj.readings import NAMES as READING_NAMES
+
+    pp.add_argument("--readings", default=",".join(READING_NAMES),
+                    help="readings of the zero-error claim run beside the matrix (PD-AFC, the "
+                         f"paper's disturbance): a subset of {','.join(READING_NAMES)}, or none")
 
     sw = sub.add_parser("sweep", help="a grid of scenarios over dotted keys (pool or Dask)")
     from wmr_mj import sweep as _sweep
@@ -247,27 +252,41 @@ def _cmd_paper(a: argparse.Namespace) -> int:
 
     duration = a.duration or (QUICK if a.quick else 360.0)
     out = Path(a.out) if a.out else DEFAULT_OUT / ("paper-quick" if a.quick else "paper")
-    check_out_dir(out, files=("summary.csv", "report.md", "paper.rrd"))
+    check_out_dir(out, files=("summary.csv", "readings.csv", "report.md", "paper.rrd"))
+    trajectories = _subset("--trajectories", a.trajectories, batch.TRAJECTORIES)
+    disturbances = _subset("--disturbances", a.disturbances, batch.DISTURBANCES)
+    plants = _subset("--plants", a.plants, batch.PLANTS)
     scenarios = batch.paper_matrix(
-        duration, _subset("--trajectories", a.trajectories, batch.TRAJECTORIES),
-        _subset("--controllers", a.controllers, batch.CONTROLLERS),
-        _subset("--disturbances", a.disturbances, batch.DISTURBANCES),
-        _subset("--plants", a.plants, batch.PLANTS), base=a.config)
+        duration, trajectories, _subset("--controllers", a.controllers, batch.CONTROLLERS),
+        disturbances, plants, base=a.config)
+    from wmr_mj import readings as rd
+
+    names = [] if a.readings.strip() == "none" else _subset("--readings", a.readings, rd.NAMES)
+    # Readings of the claim under the paper's disturbance: run only where the matrix has it.
+    extra = rd.readings_matrix(duration, trajectories, names if "paper" in disturbances else [],
+                               plants, base=a.config)
     hold(out)  # one paper command per folder at a time; released when the command returns
     jobs = a.jobs or batch.default_jobs()
-    print(f"wmr-mj paper: {len(scenarios)} runs of {duration:g} s on {jobs} worker(s) -> {out}",
-          file=sys.stderr)
+    print(f"wmr-mj paper: {len(scenarios)} runs and {len(extra)} readings of {duration:g} s on "
+          f"{jobs} worker(s) -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
-    rows = batch.run_batch(scenarios, out, jobs, batch.BatchProgress())
+    every = batch.run_batch(scenarios + [sc for _, sc in extra], out, jobs,
+                            batch.BatchProgress())
     wall = time.perf_counter() - t0
+    rows = every[:len(scenarios)]
+    reading_rows = [{"reading": r.name, **row} for (r, _), row in zip(extra,
+                                                                     every[len(scenarios):],
+                                                                     strict=True)]
     write_summary_csv(out / "summary.csv", rows, batch.SUMMARY_COLUMNS)
+    write_summary_csv(out / "readings.csv", reading_rows, batch.READINGS_COLUMNS)
     obstacles = {}
     for sc in scenarios:
         env = make_environment(sc)
         if env is not None:
             obstacles[sc["trajectory"]["name"]] = env.obstacle_dicts()
     print("wmr-mj paper: writing figures, report.md and paper.rrd", file=sys.stderr)
-    write_report(out, rows, duration, {"wall_s": wall, "jobs": jobs}, obstacles)
+    write_report(out, rows, duration, {"wall_s": wall, "jobs": jobs}, obstacles,
+                 readings=reading_rows)
     n_div = sum(r["status"] == "diverged" for r in rows)
     print(f"{len(rows)} runs ({n_div} diverged) in {wall:.0f} s. Report: {out / 'report.md'}; "
           f"figures: {out / 'figures'}; replay: wmr-mj replay {out / 'paper.rrd'}")

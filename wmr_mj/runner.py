@@ -104,6 +104,19 @@ class Progress:
             sys.stderr.flush()
 
 
+def applied_disturbance(sc: dict[str, Any], params) -> dict[str, Any]:
+    """What the disturbance was, as applied: its amplitude (N m; for `feasible` a fraction of the
+    friction bound, whatever `amplitude` says) and the bound mu N r a drive wheel's friction with
+    MuJoCo's floor passes (N m), so that a reader can compare the two without the model."""
+    from wmr_mj.disturbances import amplitude
+    from wmr_mj.model import friction_bound
+
+    spec = sc["disturbance"]
+    applied = 0.0 if spec["name"] == "none" else amplitude(spec, params)
+    return {"name": spec["name"], "mode": spec.get("mode", "both"), "amplitude": applied,
+            "friction_bound": friction_bound(params)}
+
+
 def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
                  video: bool = False, progress: bool | None = None) -> dict[str, Any]:
     """Run one resolved scenario; write its files into `out` (None: write nothing).
@@ -169,6 +182,7 @@ def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, 
         "scenario": sc,
         # the path's own timing, which a period or speed of 0 in the scenario leaves implicit
         "reference": timing_summary(parts.reference),
+        "disturbance": applied_disturbance(sc, parts.params),
         # A run that did not finish has no result figures (wmr_mj/divergence.py).
         "metrics": reported(res.status, metrics),
         **({"before_divergence": before_divergence(ts["t"], metrics)}

@@ -316,6 +316,15 @@ def to_toml(sc: dict[str, Any]) -> str:
 
 
 def label(sc: dict[str, Any]) -> str:
-    """A short name for folders and plots: trajectory-controller-disturbance-plant."""
+    """A short name for folders and plots: trajectory-controller-disturbance-plant, then any
+    non-default AFC loop, IN kind, prediction and disturbance mode."""
     traj = Path(sc["trajectory"]["name"]).stem
-    return f"{traj}-{sc['controller']['name']}-{sc['disturbance']['name']}-{sc['plant']}"
+    name = f"{traj}-{sc['controller']['name']}-{sc['disturbance']['name']}-{sc['plant']}"
+    # A reading other than the default is named too, so that two readings of one run never
+    # share a folder: -algebraic, -model, -linear, -common, -differential.
+    c, d = sc["controller"], sc["disturbance"]
+    extras = [v for v, default in ((c.get("afc_loop"), "sampled"),
+                                   (c.get("inertia", {}).get("kind"), "fuzzy"),
+                                   (c.get("afc_predict"), "none"), (d.get("mode"), "both"))
+              if v is not None and v != default]
+    return "-".join([name, *extras])

@@ -144,6 +144,87 @@ def claims(traj: str, plant: str, rows: Sequence[dict[str, Any]],
     return out
 
 
+FEASIBLE_FACTOR = 10.0  # PD-AFC "rejects" the feasible disturbance: this many times PD's error
+
+
+def reading_lines(traj: str, rows: Sequence[dict[str, Any]],
+                  readings: Sequence[dict[str, Any]]) -> list[str]:
+    """Claim (c) under the paper's disturbance, one verdict per reading of the AFC loop (the
+    matrix's own PD-AFC runs are the default reading; wmr_mj/readings.py the others)."""
+    from wmr_mj.readings import DEFAULT_READING, DEFAULT_WHAT, READINGS
+
+    what = {r.name: r.what for r in READINGS}
+    table = [({"reading": DEFAULT_READING, **r}, DEFAULT_WHAT) for r in rows
+             if r["trajectory"] == traj and r["controller"] == "pd-afc"
+             and r["disturbance"] == "paper"]
+    table += [(r, what.get(r["reading"], "")) for r in readings if r["trajectory"] == traj]
+    if not table:
+        return []
+    out = [f"**PD-AFC keeps errors at zero under the paper's disturbance, reading by reading** "
+           f"(zero means < {ZERO_ERROR:g} m RMS over the run; `readings.csv`, "
+           "`docs/paper-mapping.md`):", "",
+           "| reading | what it changes | plant | outcome | max pos (m) | verdict |",
+           "|---|---|---|---|---|---|"]
+    for r, w in table:
+        verdict = "holds" if _below(r, ZERO_ERROR) else "does not hold"
+        out.append(f"| {r['reading']} | {w} | {r['plant']} | {_outcome(r)} | "
+                   f"{_fmt(reported(r['status'], r).get('max_pos'))} | **{verdict}** |")
+    return [*out, ""]
+
+
+def contact_lines(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """What contact physics can compare: the paper's amplitude against the friction bound, and
+    every controller under the feasible disturbance on both plants (all from the runs)."""
+    out = ["## Contact physics: the paper's amplitude, and one the wheels can carry", ""]
+    paper = [r for r in rows if r["disturbance"] == "paper" and r.get("applied")]
+    if paper:
+        a = paper[0]["applied"]
+        mj = [r for r in paper if r["plant"] == "mujoco"]
+        div = [r for r in mj if r["status"] == "diverged"]
+        first = min((r["diverged_at"] for r in div if r["diverged_at"] is not None),
+                    default=None)
+        out.append(
+            f"The paper's amplitude, {a['amplitude']:g} N m, is "
+            f"{a['amplitude'] / a['friction_bound']:.0f}× the {a['friction_bound']:.3g} N m a "
+            "drive wheel's friction with MuJoCo's floor can pass (μ N r). "
+            + (f"{len(div)} of {len(mj)} MuJoCo runs under it diverged"
+               + (f", the first at {first:.3f} s" if first is not None else "") + "."
+               if mj else "No MuJoCo run under it was asked for."))
+        out.append("")
+    feas = [r for r in rows if r["disturbance"] == "feasible"]
+    if not feas:
+        return [*out, "No run with the feasible disturbance was asked for "
+                "(`--disturbances` without `feasible`).", ""]
+    a = next((r["applied"] for r in feas if r.get("applied")), None)
+    if a is not None:
+        out.append(f"The feasible disturbance: the paper's sinusoids at {a['amplitude']:.3g} N m, "
+                   f"{a['amplitude'] / a['friction_bound']:.2g} of that bound.")
+        out.append("")
+    plants = list(dict.fromkeys(r["plant"] for r in feas))
+    ctrls = list(dict.fromkeys(r["controller"] for r in feas))
+    out += ["| trajectory | controller | " + " | ".join(plants) + " |",
+            "|---|---|" + "---|" * len(plants)]
+    for traj in dict.fromkeys(r["trajectory"] for r in feas):
+        for c in ctrls:
+            cells = [_find(feas, trajectory=traj, controller=c, plant=p) for p in plants]
+            out.append(f"| {traj} | {c} | "
+                       + " | ".join(_outcome(x) if x else "—" for x in cells) + " |")
+    out.append("")
+    for traj in dict.fromkeys(r["trajectory"] for r in feas):
+        for p in plants:
+            pd = _find(feas, trajectory=traj, controller="pd", plant=p)
+            pa = _find(feas, trajectory=traj, controller="pd-afc", plant=p)
+            if pd is None or pa is None:
+                continue
+            ok = _below(pa, math.inf) and (
+                pd["status"] != "ok" or pd["rms_pos"] >= FEASIBLE_FACTOR * pa["rms_pos"])
+            out.append(f"- {traj}, {p}: *PD-AFC rejects the feasible disturbance far better than "
+                       f"PD*: **{'holds' if ok else 'does not hold'}** — PD-AFC {_outcome(pa)}, "
+                       f"PD {_outcome(pd)} (criterion: PD-AFC ends ok and PD's error is at "
+                       f"least {FEASIBLE_FACTOR:g}× PD-AFC's, or PD does not finish).")
+    return [*out, ""]
+
+
 def _paths_line(rows: Sequence[dict[str, Any]], duration: float) -> list[str]:
     """How fast each path was driven (its own speed, not the run's duration), as report lines."""
     parts = []
@@ -165,7 +246,8 @@ def _paths_line(rows: Sequence[dict[str, Any]], duration: float) -> list[str]:
 
 
 def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
-                 timing: dict[str, float], obstacles: dict[str, list[dict[str, Any]]]) -> None:
+                 timing: dict[str, float], obstacles: dict[str, list[dict[str, Any]]],
+                 readings: Sequence[dict[str, Any]] = ()) -> None:
     """Figures, paper.rrd and report.md from the run folders under `out`.
 
     A run's series are drawn only from a timeseries.npz that matches its metrics.json's sha256;
@@ -238,24 +320,11 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
             lines.append("")
             lines += [f"- {c}" for c in claims(traj, plant, rows, logs)]
             lines.append("")
+        lines += reading_lines(traj, rows, readings)
         for t, dist, fig in figures:
             if t == traj:
                 lines += [f"![{traj}, disturbance {dist}]({fig})", ""]
-    # The paper robot's figures, computed as the friction-limit study computes them.
-    from wmr_mj.model import friction_bound
-    from wmr_mj.params import robot_params, static_wheel_load
-
-    paper_robot = robot_params(None)
-    bound = friction_bound(paper_robot)
-    lines += [
-        "## Why the plants differ", "",
-        "On the ideal model nothing limits the torque a wheel can pass to the ground. On MuJoCo a "
-        f"drive wheel of the paper's robot carries about {static_wheel_load(paper_robot):.0f} N "
-        f"and friction passes at most about {bound:.3g} N m; the paper's 10 kN m disturbance is "
-        f"some {1e4 / bound:.0f} times more: the robot is thrown off the floor, or its wheels "
-        "slip. A slipping "
-        "wheel's inertia is its own 0.008 kg m², far below IN/2, and the AFC recursion diverges. "
-        "On the ideal model the sampled AFC loop's turning mode has a bandwidth of about 1 rad/s "
-        "(the disturbance's frequency) with the paper's IN, so the disturbance is only partly "
-        "cancelled there. Details and measurements: `docs/paper-mapping.md`.", ""]
+    lines += contact_lines(rows)
+    lines += ["Why the plants differ and why each reading gives what it gives, with the "
+              "measurements behind it: `docs/paper-mapping.md`.", ""]
     atomic_write_text(out / "report.md", "\n".join(lines))
