@@ -12,7 +12,7 @@ import skfuzzy as fuzz
 from skfuzzy import control as ctrl
 from skfuzzy.control.controlsystem import RuleOrderGenerator
 
-from controllers.inertia import RULES, FuzzyInertiaConfig, resolved_mf
+from wmr_mj.controllers.inertia import RULES, FuzzyInertiaConfig, resolved_mf
 from wmr_mj.errors import InputError
 
 

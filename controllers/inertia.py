@@ -344,7 +344,7 @@ def _compile(cfg: FuzzyInertiaConfig, field: str) -> tuple[np.ndarray, np.ndarra
 def _compute_table(cfg: FuzzyInertiaConfig, field: str
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """The table from scikit-fuzzy's compute() at every node, and its error estimate."""
-    from controllers.fuzzy_system import build_fuzzy_system, compute_in
+    from wmr_mj.controllers.fuzzy_system import build_fuzzy_system, compute_in
 
     sim = build_fuzzy_system(cfg)
     nodes = np.linspace(*cfg.phi_range, cfg.table_points)
@@ -462,7 +462,7 @@ class FuzzyInertia:
 
         Milliseconds a call: for tests and checks, not for the loop.
         """
-        from controllers.fuzzy_system import build_fuzzy_system, compute_in
+        from wmr_mj.controllers.fuzzy_system import build_fuzzy_system, compute_in
 
         if self._sim is None:
             self._sim = build_fuzzy_system(self.config)

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from math import cos, sin
 
-from controllers.base import register
+from wmr_mj.controllers.base import register
 from wmr_mj.errors import InputError
 from wmr_mj.params import ReducedModel, RobotParams
 from wmr_mj.plants.base import Observation

@@ -12,9 +12,9 @@ import sys
 import numpy as np
 import pytest
 
-from controllers.base import make_controller
-from controllers.inertia import ConstantInertia, ModelInertia, make_inertia, switch_kind
 from wmr_mj.build import build, initial_state
+from wmr_mj.controllers.base import make_controller
+from wmr_mj.controllers.inertia import ConstantInertia, ModelInertia, make_inertia, switch_kind
 from wmr_mj.errors import InputError
 from wmr_mj.loop import run_loop
 from wmr_mj.params import ReducedModel, robot_params

@@ -130,7 +130,7 @@ def test_bench_algebraic_figures_are_ratios_per_plant():
 
 
 def test_inertia_table_is_kept_on_disk_and_read_back_exactly(tmp_path, monkeypatch):
-    from controllers import inertia
+    from wmr_mj.controllers import inertia
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.delenv("WMR_MJ_NO_CACHE", raising=False)

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers.tracking import TrackingController
 from wmr_mj.build import build
 from wmr_mj.compiled_loop import OBS, compile_loop
+from wmr_mj.controllers.tracking import TrackingController
 from wmr_mj.loop import run_loop
 from wmr_mj.scenario import resolve
 

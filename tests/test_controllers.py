@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from controllers.base import CONTROLLERS, make_controller
-from controllers.inertia import ConstantInertia
+from wmr_mj.controllers.base import CONTROLLERS, make_controller
+from wmr_mj.controllers.inertia import ConstantInertia
 from wmr_mj.errors import InputError
 from wmr_mj.loop import run_loop
 from wmr_mj.params import ReducedModel, robot_params

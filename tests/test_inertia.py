@@ -1,5 +1,5 @@
-"""Tests of controllers.inertia: the paper's Table 1, the compiled table against scikit-fuzzy,
-wrapping, bounds, the constant estimator, scale, and bad scenario input."""
+"""Tests of wmr_mj.controllers.inertia: the paper's Table 1, the compiled table against
+scikit-fuzzy, wrapping, bounds, the constant estimator, scale, and bad scenario input."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import pytest
 import skfuzzy as fuzz
 from skfuzzy import control as ctrl
 
-from controllers.fuzzy_system import build_fuzzy_system
-from controllers.inertia import (
+from wmr_mj.controllers.fuzzy_system import build_fuzzy_system
+from wmr_mj.controllers.inertia import (
     INERTIA_DEFAULTS,
     SET_NAMES,
     TABLE_TOLERANCE,

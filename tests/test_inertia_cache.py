@@ -12,7 +12,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from controllers import inertia
+from wmr_mj.controllers import inertia
 
 # Quick to build (its error estimate warns, which is not the point here)
 COARSE = inertia.FuzzyInertiaConfig(table_points=65, universe_points=101)

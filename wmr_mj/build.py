@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import make_controller
-from controllers.inertia import make_inertia
-from controllers.tracking import Gains
+from wmr_mj.controllers.base import make_controller
+from wmr_mj.controllers.inertia import make_inertia
+from wmr_mj.controllers.tracking import Gains
 from wmr_mj.disturbances import disturbance_table
 from wmr_mj.environment.registry import make_environment
 from wmr_mj.errors import InputError

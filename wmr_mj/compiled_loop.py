@@ -139,8 +139,8 @@ class CompiledSteps:
 def compile_loop(plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
                  buf: np.ndarray, max_error: float) -> CompiledSteps | None:
     """The compiled steps for this run, or None where the Python loop must run it."""
-    from controllers.inertia import ConstantInertia, FuzzyInertia, ModelInertia
-    from controllers.tracking import TrackingController
+    from wmr_mj.controllers.inertia import ConstantInertia, FuzzyInertia, ModelInertia
+    from wmr_mj.controllers.tracking import TrackingController
     from wmr_mj.plants.analytic import AnalyticPlant
     from wmr_mj.plants.mujoco_plant import MujocoPlant
     from wmr_mj.sensors import Sensors

@@ -11,9 +11,13 @@ from __future__ import annotations
 
 import hashlib
 import os
+from importlib.util import find_spec
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
+# wmr_mj.controllers is not beside this file in a source checkout (the repository's top-level
+# controllers/ folder): asked of the import system, which knows where it is either way.
+_CONTROLLERS = Path(find_spec("wmr_mj.controllers").submodule_search_locations[0])
 # Every module whose functions wmr_mj/kernels.py compiles, itself included.
 SOURCES = (
     _PACKAGE / "kernels.py",
@@ -21,8 +25,8 @@ SOURCES = (
     _PACKAGE / "loop.py",
     _PACKAGE / "plants" / "analytic.py",
     _PACKAGE / "plants" / "mujoco_plant.py",
-    _PACKAGE.parent / "controllers" / "tracking.py",
-    _PACKAGE.parent / "controllers" / "inertia.py",
+    _CONTROLLERS / "tracking.py",
+    _CONTROLLERS / "inertia.py",
 )
 
 

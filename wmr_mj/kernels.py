@@ -24,8 +24,6 @@ import llvmlite.binding as llvm
 import mujoco
 import numba
 
-from controllers.inertia import table_lookup
-from controllers.tracking import algebraic_solve, cascade_step
 from wmr_mj.compiled_loop import (
     CONTACT_STEPS,
     DONE,
@@ -36,6 +34,8 @@ from wmr_mj.compiled_loop import (
     UNSOLVED,
     K,
 )
+from wmr_mj.controllers.inertia import table_lookup
+from wmr_mj.controllers.tracking import algebraic_solve, cascade_step
 from wmr_mj.kernel_cache import kernel_cache_dir
 from wmr_mj.loop import ALGEBRAIC_SOLVES
 from wmr_mj.plants.analytic import acceleration_response, compiled_ode3_step

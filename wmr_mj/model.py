@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import mujoco
@@ -16,8 +18,10 @@ import numpy as np
 
 from wmr_mj.params import RobotParams, friction_torque_limit
 
-MODEL_DIR = Path(os.environ.get("WMR_MJ_MODELS", Path(__file__).resolve().parents[1] / "models"))
-MODEL_XML = MODEL_DIR / "wmr" / "wmr.xml"
+# Package data of wmr_mj.models (the repository's models/ folder), wherever wmr_mj is installed.
+_models = os.environ.get("WMR_MJ_MODELS")
+MODEL_DIR: Traversable = Path(_models) if _models else resources.files("wmr_mj.models")
+MODEL_XML: Traversable = MODEL_DIR / "wmr" / "wmr.xml"
 
 
 def chassis_inertia_diag(p: RobotParams) -> tuple[float, float, float]:
@@ -75,7 +79,9 @@ def apply_params(spec: mujoco.MjSpec, p: RobotParams) -> None:
 
 
 def load_spec() -> mujoco.MjSpec:
-    return mujoco.MjSpec.from_file(str(MODEL_XML))
+    # as_file: a real path even if the package is imported from an archive (MuJoCo reads files).
+    with resources.as_file(MODEL_XML) as path:
+        return mujoco.MjSpec.from_file(str(path))
 
 
 def build_model(p: RobotParams, timestep: float = 0.001,

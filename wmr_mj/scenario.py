@@ -41,7 +41,7 @@ CONTROLLER_NAMES = ("pd", "afc", "pd-afc")
 
 
 def _controller_defaults() -> dict[str, Any]:
-    from controllers.inertia import INERTIA_DEFAULTS
+    from wmr_mj.controllers.inertia import INERTIA_DEFAULTS
 
     return {
         "name": "pd-afc",
@@ -127,7 +127,7 @@ def merge(base: dict[str, Any], over: dict[str, Any], prefix: str = "") -> dict[
                             **copy.deepcopy(_trajectory_defaults().get(value["name"], {}))}
             if (dotted == "controller.inertia" and isinstance(value.get("kind"), str)
                     and value["kind"] != out[key].get("kind")):
-                from controllers.inertia import switch_kind
+                from wmr_mj.controllers.inertia import switch_kind
 
                 out[key] = switch_kind(out[key], value["kind"])
             out[key] = merge(out[key], value, f"{dotted}.")
@@ -216,7 +216,7 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
 
     The bounds are wmr_mj.errors' (README, "Bounds").
     """
-    from controllers.inertia import make_inertia
+    from wmr_mj.controllers.inertia import make_inertia
     from wmr_mj.params import robot_params
 
     _choice(sc["plant"], "plant", PLANTS)
@@ -288,7 +288,7 @@ def _check_afc_loop(sc: dict[str, Any]) -> None:
     """The AFC loop's options, and what the algebraic loop cannot take: it reads the plant's
     acceleration response at the instant, not the sensors, so their noise and bias would not
     enter it (refused rather than silently left out)."""
-    from controllers.tracking import AFC_LOOPS, AFC_PREDICTS
+    from wmr_mj.controllers.tracking import AFC_LOOPS, AFC_PREDICTS
 
     c = sc["controller"]
     _choice(c["afc_loop"], "controller.afc_loop", AFC_LOOPS)
