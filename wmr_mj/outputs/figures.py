@@ -76,7 +76,7 @@ def _label(meta: Mapping[str, Any], log: Mapping[str, np.ndarray], end: int) -> 
         t_div = meta.get("diverged_at")
         if t_div is None and end > 0:
             t_div = float(np.asarray(log["t"])[end - 1])
-        label += f" — diverged at {t_div:.2f} s" if t_div is not None else " — diverged"
+        label += f" — diverged at {t_div:.3f} s" if t_div is not None else " — diverged"
     return label
 
 
@@ -143,7 +143,9 @@ def plot_paths(ax: Axes, runs: Sequence[Run], *, obstacles: Sequence[Mapping[str
         outside = (p[:, 0].min() < x0 or p[:, 0].max() > x1 or p[:, 1].min() < y0
                    or p[:, 1].max() > y1)
         if outside:
-            label += f" (leaves view; peak error {_fmt(peak)} m)"
+            # A run that did not finish has no error figure (its end is marked instead).
+            label += (" (leaves view)" if _diverged(meta)
+                      else f" (leaves view; peak error {_fmt(peak)} m)")
         ax.plot(p[:, 0], p[:, 1], color=color, lw=1.4, zorder=3, label=label)
         if show_a:
             a = np.asarray(log["pose"], dtype=float)[rows]
@@ -242,6 +244,7 @@ def plot_series(ax: Axes, runs: Sequence[Run], series: str, *, column: int | Non
     `series` is "err_x", "err_y", "err_pos" (reference − actual P) or a log key with `column`.
     """
     peaks = []
+    drawn = 0
     lo, hi = math.inf, -math.inf
     for meta, log in _sorted_runs(runs):
         end = valid_length(meta, log)
@@ -257,18 +260,24 @@ def plot_series(ax: Axes, runs: Sequence[Run], series: str, *, column: int | Non
         if not np.isfinite(y).any():
             continue
         peak = float(np.nanmax(np.abs(y)))
-        peaks.append(peak)
+        diverged = _diverged(meta)
+        # A run that did not finish has no peak figure, and its few rows do not set the scale
+        # (a run diverged in milliseconds would pull a symlog band down to round-off).
+        if not diverged:
+            peaks.append(peak)
+        drawn += 1
         lo, hi = min(lo, float(np.nanmin(y))), max(hi, float(np.nanmax(y)))
         color = _rgb(str(meta["controller"]))
-        ax.plot(t, y, color=color, lw=1.0, label=f"{_label(meta, log, end)} (peak {_fmt(peak)})")
-        if _diverged(meta):
+        label = _label(meta, log, end) + ("" if diverged else f" (peak {_fmt(peak)})")
+        ax.plot(t, y, color=color, lw=1.0, label=label)
+        if diverged:
             ax.plot(t[-1], y[-1], marker="X", ms=9, color=color, mec="black", ls="none", zorder=6)
     if scale and peaks:
         _set_scale([ax], peaks, lo, hi)
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
     ax.grid(True, lw=0.4, alpha=0.5)
-    if legend and peaks:
+    if legend and drawn:
         ax.legend(loc="best", fontsize=7, framealpha=0.85)
     return peaks, lo, hi
 
