@@ -36,6 +36,8 @@ PLANT_TITLES = {"mujoco": "MuJoCo plant (contact physics)",
                 "analytic": "analytic plant (the paper's model)"}
 MAX_POINTS = 3000
 DPI = 100
+# m: an error this small is round-off, not a scale to draw (metres, for a robot).
+ROUND_OFF = 1e-9
 # A symlog axis once the line peaks differ by more than this factor.
 _DECADES_FOR_SYMLOG = 1e3
 
@@ -261,9 +263,9 @@ def plot_series(ax: Axes, runs: Sequence[Run], series: str, *, column: int | Non
             continue
         peak = float(np.nanmax(np.abs(y)))
         diverged = _diverged(meta)
-        # A run that did not finish has no peak figure, and its few rows do not set the scale
-        # (a run diverged in milliseconds would pull a symlog band down to round-off).
-        if not diverged:
+        # A run that did not finish has no peak figure in its legend. Round-off sets no scale
+        # (a run diverged in its first milliseconds would pull a symlog band down to 1e-17 m).
+        if peak > ROUND_OFF:
             peaks.append(peak)
         drawn += 1
         lo, hi = min(lo, float(np.nanmin(y))), max(hi, float(np.nanmax(y)))
