@@ -66,7 +66,8 @@ def test_diverged_run_is_noted_and_clipped() -> None:
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels[0] == "reference"
     pd_label = next(s for s in labels if s.startswith("pd "))
-    assert "diverged at 6.000 s" in pd_label and "peak" not in pd_label and "leaves view" in pd_label
+    assert "diverged at 6.000 s" in pd_label and "leaves view" in pd_label
+    assert "peak" not in pd_label  # a run that did not finish has no error figure
     # Framed on the reference circle, not on the 1e5 m excursion.
     assert ax.get_xlim()[1] < 2.0 and ax.get_ylim()[1] < 2.0
     # The diverged line stops at its divergence.
