@@ -46,7 +46,9 @@ def test_paper_reduced_matrix_writes_every_file_and_resumes(tmp_path, capsys):
     stamp = (out / "circle-pd-none-analytic" / "metrics.json").stat().st_mtime_ns
     capsys.readouterr()
     assert main(args) == 0
-    assert "12 already complete" in capsys.readouterr().err
+    # The 12 runs of the matrix and the 5 readings of the zero-error claim beside it.
+    assert "17 already complete" in capsys.readouterr().err
+    assert len(list(csv.DictReader((out / "readings.csv").open()))) == 5
     assert (out / "circle-pd-none-analytic" / "metrics.json").stat().st_mtime_ns == stamp
     doc = json.loads((out / "circle-pd-none-analytic" / "metrics.json").read_text())
     assert doc["scenario"]["duration"] == 1.0
