@@ -71,7 +71,7 @@ from wmr_mj.build import RunParts, build, initial_state  # noqa: E402
 from wmr_mj.loop import run_loop  # noqa: E402
 from wmr_mj.scenario import resolve  # noqa: E402
 
-# The timed scenario: the "PD-AFC with the fuzzy estimate, sensors and disturbance".
+# The timed scenario: the target's "PD-AFC with the fuzzy estimate, sensors and disturbance".
 BENCH_OVERRIDES: dict[str, Any] = {
     "controller.name": "pd-afc",
     "disturbance.name": "paper",

@@ -1,7 +1,7 @@
 """PD, AFC and PD-AFC: one cascade, three ways of switching its loops (paper Sec. 2.3).
 
     outer loop (PD, Eqs. 7-9)   desired acceleration of P from the reference and the errors
-    kinematic inversion         -> desired wheel accelerations (P Jacobian, notes §2)
+    kinematic inversion         -> desired wheel accelerations (the Jacobian of P, Eqs. 1-4)
     x IN                        -> reference torque (IN per wheel, or a 2x2 matrix)
     inner loop (AFC, Eq. 11)    estimate = IN * measured accel - measured torque, subtracted
                                 from the reference torque

@@ -162,7 +162,7 @@ def robot_params(spec: dict[str, Any] | None = None, prefix: str = "robot") -> R
 
 @dataclass(frozen=True)
 class ReducedModel:
-    """The paper's Lagrangian model reduced to wheel speeds (notes §3):
+    """The paper's Lagrangian model reduced to wheel speeds (docs/paper-mapping.md, "Model"):
     Mbar eta_dot + Vbar eta = tau."""
 
     params: RobotParams

@@ -222,7 +222,7 @@ def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, 
             if rec_log is written and not video:
                 # Copies of the written rows (7 MB for 360 s) let the full-rate arrays go before
                 # rerun's import and the recording, together ~80 MB: a 360 s run's peak memory
-                # is one of issue 6's targets (bench/run.py).
+                # is one of the benchmark's targets (bench/run.py).
                 rec_log = {k: np.array(v) for k, v in written.items()}
                 del ts, written
                 res.log = res.estimate = parts.ref = parts.dist = parts.t = None

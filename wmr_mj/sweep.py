@@ -1,4 +1,4 @@
-"""`wmr-mj sweep` (issue 8): a grid of scenarios over dotted keys, on a local pool or on Dask.
+"""`wmr-mj sweep`: a grid of scenarios over dotted keys, on a local pool or on Dask.
 
     wmr-mj sweep --param disturbance.amplitude=1e-1:1e4:log:11 --param controller.name=pd,pd-afc
 

@@ -1,4 +1,5 @@
-"""The paper's ideal model: Eqs. 1-6 reduced to wheel speeds (notes §3), integrated with ode3.
+"""The paper's ideal model: Eqs. 1-6 reduced to wheel speeds (docs/paper-mapping.md, "Model"),
+integrated with ode3.
 
 State: pose of A (x, y, phi), wheel angles and wheel speeds. No slip, no friction, no castor:
 the model the paper simulated in Simulink.

@@ -1,4 +1,4 @@
-"""Simulink's ode3: Bogacki-Shampine, third order, fixed step, no error estimate (notes §7)."""
+"""Simulink's ode3: Bogacki-Shampine, third order, fixed step, no error estimate."""
 
 from __future__ import annotations
 
