@@ -52,6 +52,11 @@ HOSTILE = [
     # scenario numbers: magnitude, tiny values that divide, step counts, seeds, Nyquist
     (["run", *SHORT, "--set", "dt=1e-300", "--set", "duration=1e-300"], "dt: got 1e-300"),
     (["run", *SHORT, "--set", "robot.b=1e-300"], "robot.b: got 1e-300"),
+    (["run", *SHORT, "--set", "..=1"], "--set: got '..=1'"),
+    (["paper", "--jobs", "100000", "--plants", "analytic"], "--jobs: got '100000'"),
+    (["sweep", "--param", "controller.kp=0.1,0.2", "--jobs", "257"], "--jobs: got '257'"),
+    (["sweep", "--param", "controller.kp=0.1,0.2", "--scheduler", "tcp://127.0.0.1:9",
+      "--scheduler-timeout", "1e9"], "--scheduler-timeout: got '1e9'"),
     (["run", *SHORT, "--set", "disturbance.frequency=-1e308"], "Nyquist"),
     (["run", *SHORT, "--set", "disturbance.frequency=3142"], "disturbance.frequency"),
     (["run", *SHORT, "--set", "disturbance.amplitude=1e7"], "disturbance.amplitude"),

@@ -379,3 +379,25 @@ def test_a_full_disk_while_ffmpeg_writes_the_video(tmp_path):
     names = [Path(f).name for f in files]
     assert not [n for n in names if ".tmp-" in n], files
     assert "metrics.json" not in names and "video.mp4" not in names, files
+
+
+def test_an_interrupt_before_the_run_begins_leaves_nothing_of_the_earlier_run(tmp_path,
+                                                                              monkeypatch):
+    """A signal while a long run's tables are built (seconds, before the loop): the folder no
+    longer holds the earlier run's files, which would stand for a run that was not asked for."""
+    import wmr_mj.runner as runner
+    from wmr_mj.scenario import resolve
+
+    out = tmp_path / "r"
+    r = _cli("run", "--plant", "analytic", "--duration", "0.5", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert (out / "metrics.json").exists() and (out / "timeseries.npz").exists()
+    (out / "notes.txt").write_text("the user's")
+
+    def interrupted(sc):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "build", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        runner.run_scenario(resolve(overrides={"plant": "analytic", "duration": 1.0}), out)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]

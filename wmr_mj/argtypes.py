@@ -6,27 +6,33 @@ import argparse
 from collections.abc import Callable
 
 
-def positive_int(name: str) -> Callable[[str], int]:
+def positive_int(name: str, most: int | None = None) -> Callable[[str], int]:
+    """An integer >= 1 (and <= `most`, where given)."""
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
             v = 0
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; allowed: an integer >= 1")
+        if v < 1 or (most is not None and v > most):
+            allowed = f"an integer 1 ... {most}" if most is not None else "an integer >= 1"
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; allowed: {allowed}")
         return v
 
     return parse
 
 
-def positive_float(name: str) -> Callable[[str], float]:
+def positive_float(name: str, most: float | None = None) -> Callable[[str], float]:
+    """A finite number > 0 (and <= `most`, where given)."""
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             v = 0.0
-        if not 0 < v < float("inf"):
-            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; allowed: a number > 0")
+        top = float("inf") if most is None else most
+        if not (0 < v < float("inf") and v <= top):
+            allowed = (f"a number > 0 and <= {most:g}" if most is not None
+                       else "a finite number > 0")
+            raise argparse.ArgumentTypeError(f"{name}: got {text!r}; allowed: {allowed}")
         return v
 
     return parse

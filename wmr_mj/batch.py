@@ -129,7 +129,7 @@ def _run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int,
             if report:
                 report(done, len(scenarios), label(sc), rows[i])
     else:
-        pool = spawn_pool(jobs)
+        pool = spawn_pool(min(jobs, len(todo)))  # never more workers than runs to do
         try:
             # Longest first (LPT): a long run submitted last would leave the other workers idle
             # at the end, which costs more with every core.

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from wmr_mj.argtypes import positive_int
-from wmr_mj.errors import MAX_MAGNITUDE, InputError, OutputError, within
+from wmr_mj.errors import MAX_JOBS, MAX_MAGNITUDE, InputError, OutputError, within
 from wmr_mj.gl import prepare_environment, require_offscreen_rendering
 from wmr_mj.outputs.files import check_out_dir
 from wmr_mj.outputs.folder import RUN_FILES, hold, release_all
@@ -113,7 +113,8 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"the same matrix and physics for {QUICK:g} s a run: part of each "
                     "path, at the path's own speed")
     pp.add_argument("--out", help="output folder (default recordings/paper[-quick])")
-    pp.add_argument("--jobs", type=positive_int("--jobs"), help="worker processes (default: all "
+    pp.add_argument("--jobs", type=positive_int("--jobs", MAX_JOBS),
+                    help="worker processes (default: all "
                     "cores)")
     pp.add_argument("--config", help="scenario TOML applied to every run (e.g. a [robot] table)")
     for flag, values in (("--trajectories", "circle,leaf,roundabout"),
@@ -156,7 +157,7 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or not key:
+        if not sep or not key or not all(key.split(".")):
             raise InputError("--set", item, "KEY=VALUE with a dotted scenario key")
         try:
             out[key] = tomllib.loads(f"v = {text}")["v"]
@@ -266,7 +267,7 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     extra = rd.readings_matrix(duration, trajectories, names if "paper" in disturbances else [],
                                plants, base=a.config)
     hold(out)  # one paper command per folder at a time; released when the command returns
-    jobs = a.jobs or batch.default_jobs()
+    jobs = min(a.jobs or batch.default_jobs(), len(scenarios) + len(extra))
     print(f"wmr-mj paper: {len(scenarios)} runs and {len(extra)} readings of {duration:g} s on "
           f"{jobs} worker(s) -> {out}", file=sys.stderr)
     t0 = time.perf_counter()

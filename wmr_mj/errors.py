@@ -57,6 +57,11 @@ MAX_UNIVERSE_POINTS = 10_001
 """`controller.inertia.universe_points` (the fuzzy table costs universe_points x table_points)."""
 MAX_TABLE_POINTS = 8_193
 """`controller.inertia.table_points`."""
+MAX_JOBS = 256
+"""Local worker processes of `paper` and `sweep` (`--jobs`): each is an interpreter with MuJoCo
+and numba loaded; a pool never has more workers than runs to do."""
+MAX_SCHEDULER_TIMEOUT = 60.0
+"""s: the longest `sweep --scheduler-timeout` (the wait for a Dask scheduler and a worker)."""
 MAX_RUNS = 10_000
 """Runs of a sweep (combinations x repeats), counted before any is expanded; `--max-runs N`
 raises it."""

@@ -127,7 +127,15 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
     (outputs/completeness.py)."""
     # Built first: the builders check what validation cannot (a trajectory's options), and bad
     # input must leave no folder behind.
-    parts = build(sc)
+    try:
+        parts = build(sc)
+    except KeyboardInterrupt:
+        # Interrupted before the run began (a long run's tables take seconds to build): the
+        # earlier run's files in `out` would stand for a run that was not asked for.
+        if out is not None and Path(out).is_dir():
+            with FolderLock(out):
+                clear_run_files(out)
+        raise
     if out is None:
         return _run(sc, parts, None, rerun=rerun, video=video, progress=progress)
     with FolderLock(out):

@@ -42,7 +42,14 @@ from wmr_mj.argtypes import positive_float, positive_int
 from wmr_mj.batch import terminate_pool
 from wmr_mj.dask_cluster import DEFAULT_TIMEOUT, close, connect
 from wmr_mj.divergence import reported
-from wmr_mj.errors import MAX_RUNS, MAX_SEED, InputError, OutputError
+from wmr_mj.errors import (
+    MAX_JOBS,
+    MAX_RUNS,
+    MAX_SCHEDULER_TIMEOUT,
+    MAX_SEED,
+    InputError,
+    OutputError,
+)
 from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.files import check_out_dir
 from wmr_mj.outputs.folder import hold
@@ -665,11 +672,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "lo:hi:log:N, lo:hi:lin:N (repeatable: the grid is the full product)")
     p.add_argument("--out", help=f"output folder (default {DEFAULT_OUT}, or "
                                  f"{DEFAULT_OUT}-<study> with --study)")
-    p.add_argument("--jobs", type=positive_int("--jobs"),
+    p.add_argument("--jobs", type=positive_int("--jobs", MAX_JOBS),
                    help="local worker processes (default: all cores; ignored with --scheduler)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler, e.g. tcp://10.0.0.1:8786")
-    p.add_argument("--scheduler-timeout", type=positive_float("--scheduler-timeout"),
+    p.add_argument("--scheduler-timeout",
+                   type=positive_float("--scheduler-timeout", MAX_SCHEDULER_TIMEOUT),
                    default=DEFAULT_TIMEOUT, metavar="SECONDS",
                    help=f"how long to wait for the scheduler to answer, and then for a first "
                         f"worker, before giving up (default {DEFAULT_TIMEOUT:g})")
