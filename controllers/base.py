@@ -1,12 +1,13 @@
-"""The controller interface and the registry of named schemes.
+"""The controller contract, and the named schemes (wmr_mj/registry.py, docs/api.md).
 
 A controller turns one observation (what the sensors give) and one reference sample of P into
-two wheel torques. It never sees the plant or the injected disturbance.
+two wheel torques. It never sees the plant or the injected disturbance. It needs only
+`reset()` (called at the start of every run) and `step(obs, ref) -> (tau_r, tau_l)`.
 
 Any object with this interface runs: `run_loop` steps it in Python. The built-in cascade
 (controllers/tracking.py) on the built-in plants also runs compiled (wmr_mj/compiled_loop.py),
 with the same results to the bit; a controller of your own, or a subclass of the cascade, takes
-the Python loop (about 1.7x a bare mj_step loop instead of 1.1x, bench/run.py).
+the Python loop.
 """
 
 from __future__ import annotations
@@ -15,22 +16,26 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from wmr_mj.plants.base import Observation
+from wmr_mj.registry import CONTROLLERS
 
 
 class Controller(Protocol):
-    name: str
-    # What the loop logs each step besides the torques: the AFC's disturbance estimate (NaN
-    # without AFC; it estimates the disturbance of the step before) and IN.
-    estimate_r: float
-    estimate_l: float
-    inertia_r: float
-    inertia_l: float
-    # Optional (read with getattr; the built-in cascade has them): `estimate_lag`, 1 (the
-    # default) where the estimate is of the step before, 0 where it is of this step; and
-    # `needs_response`, True for a controller that solves against the plant's acceleration
-    # response each step (the algebraic AFC loop): the loop then sets its `response` to the
-    # plant's, calls plant.respond before step, and `resolve()` after a plant.refine that
-    # re-linearised (wmr_mj/loop.py).
+    """What the loop needs. Optional attributes, read once per run where they are read per step
+    (the built-in cascade has them all):
+
+    - `estimate_r`, `estimate_l` (N m): the controller's estimate of the disturbance torque on
+      each wheel, as of its last step (logged as `estimate`; NaN where absent);
+    - `inertia_r`, `inertia_l` (kg m^2): the IN of its last step (logged as `inertia`; NaN where
+      absent);
+    - `estimate_lag`: 1 (the default) where the estimate is of the step before, 0 where it is of
+      the step it is made at;
+    - `needs_response`: True for a controller that solves against the plant's acceleration
+      response each step (the algebraic AFC loop): the loop then sets its `response` to the
+      plant's, calls plant.respond before step, and `resolve()` after a plant.refine that
+      re-linearised (wmr_mj/loop.py);
+    - `afc`: whether `disturbance_estimate_rms` is reported (by default: where the estimate has
+      a finite value).
+    """
 
     def reset(self) -> None: ...
 
@@ -39,20 +44,16 @@ class Controller(Protocol):
         ...
 
 
-CONTROLLERS: dict[str, Callable[..., Controller]] = {}
-
-
-def register(name: str) -> Callable[[Callable[..., Controller]], Callable[..., Controller]]:
+def register(name: str, **kwargs: Any) -> Callable[[Callable[..., Controller]],
+                                                    Callable[..., Controller]]:
+    """As a decorator: `@register("mine")` on a factory (wmr_mj.register_controller)."""
     def deco(factory: Callable[..., Controller]) -> Callable[..., Controller]:
-        CONTROLLERS[name] = factory
+        CONTROLLERS.register(name, factory, **kwargs)
         return factory
 
     return deco
 
 
 def make_controller(name: str, **kwargs: Any) -> Controller:
-    from wmr_mj.errors import InputError
-
-    if name not in CONTROLLERS:
-        raise InputError("controller.name", name, f"one of {sorted(CONTROLLERS)}")
-    return CONTROLLERS[name](**kwargs)
+    """The controller `name` from its factory, called with `kwargs` (params, dt, options)."""
+    return CONTROLLERS.get(name).factory(**kwargs)

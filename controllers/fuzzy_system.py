@@ -2,7 +2,8 @@
 
 Apart from controllers/inertia.py so that a run whose table is in the disk cache never imports
 scikit-fuzzy (nor the matplotlib, networkx and scipy it pulls in: about 50 MB of a run's peak
-memory). inertia.py imports this module only to compute a table or to answer `reference`.
+memory). inertia.py imports this module only to compute a table or to answer `reference`; both
+read the config from controllers/fuzzy_config.py.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import skfuzzy as fuzz
 from skfuzzy import control as ctrl
 from skfuzzy.control.controlsystem import RuleOrderGenerator
 
-from wmr_mj.controllers.inertia import RULES, FuzzyInertiaConfig, resolved_mf
+from wmr_mj.controllers.fuzzy_config import RULES, FuzzyInertiaConfig, resolved_mf
 from wmr_mj.errors import InputError
 
 

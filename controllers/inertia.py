@@ -2,8 +2,9 @@
 
 This module holds:
 
-- `FuzzyInertiaConfig`: the data of the paper's fuzzy estimator (Sec. 2.3, Table 1): heading range,
-  output range, membership-function shapes, universe and table resolutions.
+- `FuzzyInertiaConfig` (from controllers/fuzzy_config.py): the data of the paper's fuzzy
+  estimator (Sec. 2.3, Table 1): heading range, output range, membership-function shapes,
+  universe and table resolutions.
 - `controllers/fuzzy_system.py` (imported only where a table is computed, or by `reference`):
   that estimator as a real scikit-fuzzy Mamdani system (min implication, max aggregation,
   centroid defuzzification) with the five rules of Table 1. A table found in the disk cache
@@ -15,6 +16,8 @@ This module holds:
 - `ConstantInertia`: a fixed IN with the same interface (the AFC scheme without fuzzy logic).
 - `ModelInertia`: IN = the robot's reduced inertia matrix Mbar (2x2, from its nominal
   parameters) times `scale`: a matrix IN, its off-diagonal given as `coupling`.
+- `fuzzy_inertia`, `constant_inertia`, `model_inertia`: the factories of the three kinds,
+  registered like any other (wmr_mj/registry.py, `wmr_mj.register_inertia`).
 - `make_inertia` / `INERTIA_DEFAULTS`: building an estimator from a scenario table, with every bad
   value reported as `InputError` under its dotted field name.
 
@@ -41,127 +44,33 @@ import shutil
 import sys
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from wmr_mj.controllers import fuzzy_config
+from wmr_mj.controllers.fuzzy_config import (  # noqa: F401  (part of this module's interface)
+    MF_KINDS,
+    RULES,
+    SET_NAMES,
+    VARIABLES,
+    FuzzyInertiaConfig,
+    Mf,
+    MfTable,
+    default_mf,
+    resolved_mf,
+)
 from wmr_mj.errors import MAX_TABLE_POINTS, MAX_UNIVERSE_POINTS, InputError
 from wmr_mj.params import ReducedModel, RobotParams
-
-SET_NAMES: tuple[str, ...] = ("VS", "S", "M", "L", "VL")
-MF_KINDS: dict[str, int] = {"trimf": 3, "trapmf": 4, "gaussmf": 2}  # kind -> number of params
-VARIABLES: tuple[str, ...] = ("phi", "INR", "INL")
-
-# Table 1 of the paper: heading set -> (INR set, INL set).
-RULES: tuple[tuple[str, str, str], ...] = (
-    ("M", "M", "M"),
-    ("VS", "VS", "VL"),
-    ("S", "S", "L"),
-    ("L", "L", "S"),
-    ("VL", "VL", "VS"),
-)
 
 # The compiled table must reproduce scikit-fuzzy's compute() to this (kg·m²).
 TABLE_TOLERANCE = 1e-4
 
 TWO_PI = 2.0 * math.pi
 FIELD = "controller.inertia"
-
-# One membership function as data: (kind, params), e.g. ("trimf", (a, b, c)).
-Mf = tuple[str, tuple[float, ...]]
-# The sets of one variable, frozen so the config can key the table cache.
-MfTable = tuple[tuple[str, Mf], ...]
-
-
-def _freeze_mf(table: Any) -> Any:
-    """A mapping {set: [kind, params]} as a hashable tuple in VS..VL order.
-
-    Anything that is not shaped like that is passed through unchanged for `check_config` to report
-    with its field name (raising here would lose the name).
-    """
-    if table is None:
-        return ()
-    if not isinstance(table, Mapping):
-        return table
-    items = []
-    for name, value in table.items():
-        if (isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
-                and isinstance(value[1], Sequence) and not isinstance(value[1], str)):
-            value = (value[0], tuple(value[1]))
-        items.append((name, value))
-    order = {n: k for k, n in enumerate(SET_NAMES)}
-    items.sort(key=lambda kv: (order.get(kv[0], len(order)), str(kv[0])))
-    return tuple(items)
-
-
-@dataclass(frozen=True)
-class FuzzyInertiaConfig:
-    """The fuzzy estimator of IN as data (the paper gives the rules, not the shapes or ranges).
-
-    phi_range: universe of the heading input, rad. The heading is wrapped modulo 2*pi into it
-        before lookup: it is an angle, and the integrated heading of a run grows without bound
-        (a circle run turns many times), so without wrapping every turn after the first would
-        saturate at VL. The width must not exceed one turn.
-    out_range: universe of INR and INL, kg·m². 0.12 .. 0.36 is the paper's text after its garbled
-        Eq. 10. With centroid defuzzification the outputs stay strictly inside it.
-    phi_mf, inr_mf, inl_mf: membership functions overriding the defaults, {set: (kind, params)}
-        (a Mapping is accepted and frozen). Every set not named is the default: five evenly spaced
-        triangles, the end ones half triangles (shoulders) peaking at the range's ends.
-    universe_points: samples of each universe (scikit-fuzzy works on sampled mfs). 1001 puts the
-        default peaks and crossings on samples, so the sampled triangles are exact.
-    table_points: nodes of the compiled lookup table over phi_range. 1025 keeps the default
-        peaks (the kinks of the output curve) on nodes and the table within 1.4e-6 of
-        scikit-fuzzy; keep (table_points - 1) a multiple of 4 for the same reason.
-    """
-
-    phi_range: tuple[float, float] = (-math.pi, math.pi)
-    out_range: tuple[float, float] = (0.12, 0.36)
-    phi_mf: MfTable = ()
-    inr_mf: MfTable = ()
-    inl_mf: MfTable = ()
-    universe_points: int = 1001
-    table_points: int = 1025
-
-    def __post_init__(self) -> None:
-        # Freeze the data so a config is hashable (it keys the table cache) whatever form the
-        # caller gave it in; validation is check_config's job.
-        for name in ("phi_range", "out_range"):
-            value = getattr(self, name)
-            if isinstance(value, Sequence) and not isinstance(value, str):
-                object.__setattr__(self, name, tuple(value))
-        for name in ("phi_mf", "inr_mf", "inl_mf"):
-            object.__setattr__(self, name, _freeze_mf(getattr(self, name)))
-
-
-def default_mf(lo: float, hi: float) -> dict[str, Mf]:
-    """Five evenly spaced triangles on [lo, hi]; VS and VL are shoulders at the ends.
-
-    A shoulder is trimf [lo, lo, lo + step]: inside the universe it is the same as a full triangle
-    centred on the end, which is how MATLAB's Fuzzy Logic Toolbox lays out its default sets.
-    """
-    step = (hi - lo) / 4.0
-    peaks = [lo + k * step for k in range(4)] + [hi]  # hi exactly, not lo + 4 * step
-    mf: dict[str, Mf] = {}
-    for k, name in enumerate(SET_NAMES):
-        left = peaks[k - 1] if k > 0 else lo
-        right = peaks[k + 1] if k < 4 else hi
-        mf[name] = ("trimf", (left, peaks[k], right))
-    return mf
-
-
-def resolved_mf(cfg: FuzzyInertiaConfig) -> dict[str, dict[str, Mf]]:
-    """The membership functions the system uses, {variable: {set: (kind, params)}}."""
-    out: dict[str, dict[str, Mf]] = {}
-    for var, rng, table in (("phi", cfg.phi_range, cfg.phi_mf), ("INR", cfg.out_range, cfg.inr_mf),
-                            ("INL", cfg.out_range, cfg.inl_mf)):
-        sets = default_mf(float(rng[0]), float(rng[1]))
-        for name, (kind, params) in table:
-            sets[name] = (kind, tuple(float(p) for p in params))
-        out[var] = sets
-    return out
 
 
 def _is_number(value: Any) -> bool:
@@ -254,7 +163,8 @@ def _disk_cache_path(cfg: FuzzyInertiaConfig) -> Path | None:
         return None
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "wmr-mj"
     key = hashlib.sha256(repr((cfg, metadata.version("scikit-fuzzy"), np.__version__)).encode()
-                         + Path(__file__).read_bytes()).hexdigest()[:24]
+                         + Path(__file__).read_bytes()
+                         + Path(fuzzy_config.__file__).read_bytes()).hexdigest()[:24]
     return base / f"inertia-table-{key}.npz"
 
 
@@ -551,55 +461,19 @@ INERTIA_DEFAULTS: dict[str, Any] = {
     "universe_points": FuzzyInertiaConfig.universe_points,
     "table_points": FuzzyInertiaConfig.table_points,
 }
-
-_KEYS: dict[str, frozenset[str]] = {
-    "fuzzy": frozenset(INERTIA_DEFAULTS),
-    "constant": frozenset({"kind", "scale", "value"}),
-    "model": frozenset({"kind", "scale"}),
-}
-
-
-def switch_kind(table: Mapping[str, Any], kind: str) -> dict[str, Any]:
-    """The scenario's inertia table when its kind changes to `kind`: the keys the new kind
-    takes are kept, the others dropped, and the new kind's defaults fill in (the fuzzy
-    defaults would be refused by a constant estimator). An unknown kind is left to
-    make_inertia to refuse."""
-    if kind not in _KEYS:
-        return dict(table)
-    base = dict(INERTIA_DEFAULTS) if kind == "fuzzy" else {"scale": 1.0}
-    base.update({k: v for k, v in table.items() if k in _KEYS[kind]})
-    base["kind"] = kind
-    return base
+# The same, read-only: the default of a factory's `inertia` option (the cascade's).
+INERTIA_TABLE: Mapping[str, Any] = MappingProxyType(INERTIA_DEFAULTS)
+_NO_MF: Mapping[str, Any] = MappingProxyType({})
+_PHI_RANGE = tuple(INERTIA_DEFAULTS["phi_range"])
+_OUT_RANGE = tuple(INERTIA_DEFAULTS["out_range"])
 
 
-def make_inertia(spec: Mapping[str, Any], field: str = FIELD, params: RobotParams | None = None
-                 ) -> FuzzyInertia | ConstantInertia:
-    """An estimator from a scenario table (see the module docstring); keys left out take
-    INERTIA_DEFAULTS. Bad input raises InputError named `field`.<key>. Kind "model" is built
-    from `params`, the robot's (the paper preset if None)."""
-    if not isinstance(spec, Mapping):
-        raise InputError(field, spec, "a table with a 'kind' key")
-    kind = spec.get("kind", INERTIA_DEFAULTS["kind"])
-    if not isinstance(kind, str) or kind not in _KEYS:  # a list or table is not hashable
-        raise InputError(f"{field}.kind", kind, ", ".join(_KEYS))
-    for key in spec:
-        if key not in _KEYS[kind]:
-            raise InputError(f"{field}.{key}", spec[key],
-                             f"keys for kind {kind!r}: " + ", ".join(sorted(_KEYS[kind])))
-    scale = spec.get("scale", INERTIA_DEFAULTS["scale"])
-    if kind == "model":
-        return ModelInertia(RobotParams() if params is None else params, scale, field=field)
-    if kind == "constant":
-        if "value" not in spec:
-            raise InputError(f"{field}.value", None, "a finite inertia > 0 kg·m², or a pair")
-        value = spec["value"]
-        if isinstance(value, Sequence) and not isinstance(value, str):
-            if len(value) != 2:
-                raise InputError(f"{field}.value", value, "one inertia or a pair [inr, inl]")
-            return ConstantInertia(value[0], value[1], scale, field=field)
-        return ConstantInertia(value, value, scale, field=field)
-
-    mf = spec.get("mf", INERTIA_DEFAULTS["mf"])
+def fuzzy_inertia(*, params: RobotParams | None = None, field: str = FIELD, scale: float = 1.0,
+                  phi_range: Sequence[float] = _PHI_RANGE,
+                  out_range: Sequence[float] = _OUT_RANGE, mf: Mapping[str, Any] = _NO_MF,
+                  universe_points: int = FuzzyInertiaConfig.universe_points,
+                  table_points: int = FuzzyInertiaConfig.table_points) -> FuzzyInertia:
+    """Kind "fuzzy": the paper's fuzzy estimator (see the module docstring for the table)."""
     if not isinstance(mf, Mapping):
         raise InputError(f"{field}.mf", mf, "a table with keys " + ", ".join(VARIABLES))
     for var, table in mf.items():
@@ -607,13 +481,70 @@ def make_inertia(spec: Mapping[str, Any], field: str = FIELD, params: RobotParam
             raise InputError(f"{field}.mf.{var}", table, "variables " + ", ".join(VARIABLES))
         if not isinstance(table, Mapping):
             raise InputError(f"{field}.mf.{var}", table, "a table {set: [kind, params]}")
-    cfg = FuzzyInertiaConfig(
-        phi_range=spec.get("phi_range", INERTIA_DEFAULTS["phi_range"]),
-        out_range=spec.get("out_range", INERTIA_DEFAULTS["out_range"]),
-        phi_mf=mf.get("phi", {}),
-        inr_mf=mf.get("INR", {}),
-        inl_mf=mf.get("INL", {}),
-        universe_points=spec.get("universe_points", INERTIA_DEFAULTS["universe_points"]),
-        table_points=spec.get("table_points", INERTIA_DEFAULTS["table_points"]),
-    )
+    cfg = FuzzyInertiaConfig(phi_range=phi_range, out_range=out_range, phi_mf=mf.get("phi", {}),
+                             inr_mf=mf.get("INR", {}), inl_mf=mf.get("INL", {}),
+                             universe_points=universe_points, table_points=table_points)
     return FuzzyInertia(cfg, scale, field=field)
+
+
+def constant_inertia(*, value: float | Sequence[float], params: RobotParams | None = None,
+                     field: str = FIELD, scale: float = 1.0) -> ConstantInertia:
+    """Kind "constant": `value` kg m^2 on both wheels, or a pair [INR, INL], times `scale`."""
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        if len(value) != 2:
+            raise InputError(f"{field}.value", value, "one inertia or a pair [inr, inl]")
+        return ConstantInertia(value[0], value[1], scale, field=field)
+    return ConstantInertia(value, value, scale, field=field)
+
+
+def model_inertia(*, params: RobotParams | None = None, field: str = FIELD,
+                  scale: float = 1.0) -> ModelInertia:
+    """Kind "model": scale x the reduced inertia matrix of the robot `params` (the paper
+    preset if None)."""
+    return ModelInertia(RobotParams() if params is None else params, scale, field=field)
+
+
+def _entry(kind: Any, field: str):
+    from wmr_mj.registry import INERTIAS
+
+    if not isinstance(kind, str) or kind not in INERTIAS:  # a list or table is not hashable
+        raise InputError(f"{field}.kind", kind, ", ".join(INERTIAS.names()))
+    return INERTIAS.get(kind, f"{field}.kind")
+
+
+def switch_kind(table: Mapping[str, Any], kind: str) -> dict[str, Any]:
+    """The scenario's inertia table when its kind changes to `kind`: the keys the new kind
+    takes are kept, the others dropped, and the new kind's defaults fill in (the fuzzy
+    defaults would be refused by a constant estimator). An unknown kind is left to
+    make_inertia to refuse."""
+    try:
+        entry = _entry(kind, FIELD)
+    except InputError:
+        return dict(table)
+    kept = {k: v for k, v in table.items() if k in entry.options or entry.open}
+    kept.pop("kind", None)
+    return {"kind": kind, **entry.defaults(), **kept}
+
+
+def make_inertia(spec: Mapping[str, Any], field: str = FIELD, params: RobotParams | None = None
+                 ) -> Any:
+    """An estimator from a scenario table (see the module docstring); keys left out take the
+    kind's defaults (INERTIA_DEFAULTS for "fuzzy"). Bad input raises InputError named
+    `field`.<key>. The kind's factory receives the robot `params` (the paper preset if None)."""
+    if not isinstance(spec, Mapping):
+        raise InputError(field, spec, "a table with a 'kind' key")
+    kind = spec.get("kind", INERTIA_DEFAULTS["kind"])
+    entry = _entry(kind, field)
+    options = {k: v for k, v in spec.items() if k != "kind"}
+    if not entry.open:
+        for key, value in options.items():
+            if key not in entry.options:
+                raise InputError(f"{field}.{key}", value, f"keys for kind {kind!r}: "
+                                 + ", ".join(sorted({"kind", *entry.options})))
+    for key in entry.required:
+        if key not in options:
+            raise InputError(f"{field}.{key}", None, f"a value (required by kind {kind!r})")
+    kw: dict[str, Any] = {"params": RobotParams() if params is None else params}
+    if entry.accepts("field"):
+        kw["field"] = field
+    return entry.factory(**kw, **options)

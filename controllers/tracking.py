@@ -28,12 +28,14 @@ beyond the returned tuple.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from math import cos, sin
+from typing import Any
 
-from wmr_mj.controllers.base import register
-from wmr_mj.errors import InputError
+from wmr_mj.checks import choice, number, zero_or_at_least
+from wmr_mj.controllers.inertia import INERTIA_TABLE, make_inertia
+from wmr_mj.errors import MAX_MAGNITUDE, MIN_POSITIVE, InputError, is_number, within
 from wmr_mj.params import ReducedModel, RobotParams
 from wmr_mj.plants.base import Observation
 
@@ -316,13 +318,90 @@ def algebraic_solve(st, resp) -> tuple[float, float]:
     return tau_r, tau_l
 
 
-def _factory(feedback: bool, afc: bool, name: str):
-    def make(params: RobotParams, inertia, dt: float, **kw) -> TrackingController:
-        return TrackingController(params, inertia, dt, feedback=feedback, afc=afc, name=name, **kw)
-
-    return make
+# The paper's gains (Sec. 4), for x, y and phi.
+KP: tuple[float, float, float] = (0.98, 0.98, 0.98)
+KD: tuple[float, float, float] = (0.005, 0.005, 0.005)
 
 
-register("pd")(_factory(True, False, "pd"))
-register("afc")(_factory(False, True, "afc"))
-register("pd-afc")(_factory(True, True, "pd-afc"))
+class CascadeFactory:
+    """The registered factory of one of the three schemes (wmr_mj/registry.py): its keyword
+    options, with their defaults, are the `[controller]` table of a scenario."""
+
+    def __init__(self, name: str, feedback: bool, afc: bool) -> None:
+        self.name, self.feedback, self.afc = name, feedback, afc
+
+    def __call__(self, *, params: RobotParams, dt: float, form: str = "velocity",
+                 kp: Sequence[float] | float = KP, kd: Sequence[float] | float = KD,
+                 feedforward: bool = True, accel_filter_hz: float = 0.0,
+                 afc_loop: str = "sampled", afc_predict: str = "none",
+                 inertia: Mapping[str, Any] | Any = INERTIA_TABLE) -> TrackingController:
+        """`inertia`: the `[controller.inertia]` table (controllers/inertia.py), or an IN
+        estimator object."""
+        if isinstance(inertia, Mapping):
+            inertia = make_inertia(inertia, params=params)
+        kp3, kd3 = (tuple([float(g)] * 3) if isinstance(g, int | float) else tuple(g)
+                    for g in (kp, kd))
+        return TrackingController(params, inertia, dt, feedback=self.feedback, afc=self.afc,
+                                  name=self.name, form=form, gains=Gains(kp3, kd3),
+                                  feedforward=feedforward, accel_filter_hz=accel_filter_hz,
+                                  afc_loop=afc_loop, afc_predict=afc_predict)
+
+    def __repr__(self) -> str:
+        return f"CascadeFactory({self.name!r})"
+
+    @staticmethod
+    def check(sc: dict[str, Any]) -> None:
+        """The scenario's `[controller]` table for the cascade, checked (and kp, kd given as one
+        number made three) when it is resolved; the IN table is built once to check it."""
+        check_scenario(sc)
+
+
+PD = CascadeFactory("pd", True, False)
+AFC = CascadeFactory("afc", False, True)
+PD_AFC = CascadeFactory("pd-afc", True, True)
+
+
+def check_scenario(sc: dict[str, Any]) -> None:
+    """Refuse, in one line naming the key, a `[controller]` table the cascade cannot run."""
+    from wmr_mj.params import robot_params
+
+    c = sc["controller"]
+    choice(c["form"], "controller.form", FORMS)
+    for g in ("kp", "kd"):
+        v = c[g]
+        if is_number(v):
+            c[g] = v = [float(v)] * 3
+        if not (isinstance(v, list) and len(v) == 3 and all(within(x) for x in v)):
+            raise InputError(f"controller.{g}", v,
+                             f"a number or 3 numbers [x, y, phi] within ±{MAX_MAGNITUDE:g}")
+    if not isinstance(c["feedforward"], bool):
+        raise InputError("controller.feedforward", c["feedforward"], "true or false")
+    number(sc, "controller.accel_filter_hz", 0.0, lo_open=False)
+    zero_or_at_least(c["accel_filter_hz"], "controller.accel_filter_hz", MIN_POSITIVE,
+                     " Hz (0 = off)")
+    _check_afc_loop(sc)
+    make_inertia(c["inertia"], params=robot_params(sc["robot"]))
+
+
+def _check_afc_loop(sc: dict[str, Any]) -> None:
+    """The AFC loop's options, and what the algebraic loop cannot take: it reads the plant's
+    acceleration response at the instant, not the sensors, so their noise and bias would not
+    enter it (refused rather than silently left out)."""
+    c = sc["controller"]
+    choice(c["afc_loop"], "controller.afc_loop", AFC_LOOPS)
+    choice(c["afc_predict"], "controller.afc_predict", AFC_PREDICTS)
+    if c["afc_loop"] != "algebraic" or c["name"] == "pd":
+        return
+    # As TrackingController refuses them, here too: a sweep refuses before any run.
+    if c["accel_filter_hz"]:
+        raise InputError("controller.accel_filter_hz", c["accel_filter_hz"],
+                         "0 with controller.afc_loop = 'algebraic' (a filter has no direct "
+                         "feedthrough: it would break the algebraic loop)")
+    if c["afc_predict"] != "none":
+        raise InputError("controller.afc_predict", c["afc_predict"],
+                         "'none' with controller.afc_loop = 'algebraic' (its estimate is of the "
+                         "same instant: there is nothing to predict)")
+    for k, v in sc["sensors"].items():
+        if v != 0:
+            raise InputError(f"sensors.{k}", v, "0 with controller.afc_loop = 'algebraic' (it "
+                             "reads the plant's acceleration response, not the sensors)")

@@ -4,13 +4,13 @@ import math
 
 import pytest
 
+from wmr_mj.registry import TRAJECTORIES
 from wmr_mj.runner import run_scenario
 from wmr_mj.scenario import resolve
-from wmr_mj.trajectories.registry import REFERENCES
 
 
 @pytest.mark.parametrize("plant", ["analytic", "mujoco"])
-@pytest.mark.parametrize("name", sorted(REFERENCES))
+@pytest.mark.parametrize("name", TRAJECTORIES.names())
 def test_every_registered_trajectory_runs(name, plant):
     over = {"trajectory.name": name, "trajectory.period": 360.0, "plant": plant,
             "duration": 0.5, "disturbance.name": "none"}

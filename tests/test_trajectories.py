@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import wmr_mj.environment.registry  # noqa: F401  (registers the roundabout)
 from wmr_mj.build import build
 from wmr_mj.errors import InputError
+from wmr_mj.registry import TRAJECTORIES
 from wmr_mj.scenario import resolve
 from wmr_mj.trajectories import registry
 from wmr_mj.trajectories.base import (
@@ -32,7 +32,7 @@ from wmr_mj.trajectories.base import (
 from wmr_mj.trajectories.circle import Circle
 from wmr_mj.trajectories.csvfile import load_csv_reference
 from wmr_mj.trajectories.leaf import Leaf
-from wmr_mj.trajectories.registry import TRAJECTORY_DEFAULTS, make_reference, register
+from wmr_mj.trajectories.registry import make_reference, register, trajectory_defaults
 from wmr_mj.trajectories.spline import TimedSpline, WaypointSpline
 
 N_SAMPLES = 20001
@@ -362,15 +362,16 @@ def test_unreadable_csv(tmp_path: Path, kind: str) -> None:
 # --- registry -------------------------------------------------------------------------------------
 
 def test_defaults_are_plain_data_and_build() -> None:
-    assert {"circle", "leaf", "roundabout"} <= set(TRAJECTORY_DEFAULTS)
-    assert TRAJECTORY_DEFAULTS["circle"] == {"radius": 5.0, "center": [0.0, 0.0],
+    assert {"circle", "leaf", "roundabout"} <= set(TRAJECTORIES.names())
+    assert trajectory_defaults("circle") == {"radius": 5.0, "center": [0.0, 0.0],
                                              "direction": 1, "start_angle": -math.pi / 2,
                                              "period": 0.0, "speed": 0.0}
-    json.loads(json.dumps(TRAJECTORY_DEFAULTS))
-    for name, defaults in TRAJECTORY_DEFAULTS.items():
+    for name in TRAJECTORIES.names():
+        defaults = trajectory_defaults(name)
+        json.loads(json.dumps(defaults))
         ref = make_reference({"name": name, **defaults})
         assert isinstance(ref, Reference)
-        assert ref.period == pytest.approx(registry.DEFAULT_TIMINGS[name].period_for(ref.length))
+        assert ref.period == pytest.approx(registry.default_timing(name).period_for(ref.length))
 
 
 def test_the_default_speeds_are_the_papers() -> None:
@@ -545,7 +546,7 @@ def test_register_a_new_reference() -> None:
 
     try:
         register("straightish", straight, Timing(speed=1.0))
-        assert TRAJECTORY_DEFAULTS["straightish"] == {"length": 10.0, "heading": 0.0,
+        assert trajectory_defaults("straightish") == {"length": 10.0, "heading": 0.0,
                                                       "period": 0.0, "speed": 0.0}
         ref = make_reference({"name": "straightish", "length": 20.0})
         assert ref.period == pytest.approx(ref.length)  # 1 m/s, the default it registered
@@ -558,9 +559,7 @@ def test_register_a_new_reference() -> None:
             make_reference({"name": "nope"})
         assert "straightish" in str(err.value)
     finally:
-        for table in (registry.REFERENCES, registry.TRAJECTORY_DEFAULTS, registry._OPTIONS,
-                      registry.DEFAULT_TIMINGS):
-            table.pop("straightish", None)
+        TRAJECTORIES.unregister("straightish")
     with pytest.raises(InputError):
         register("lap.csv", straight)
     with pytest.raises(TypeError, match="speed"):

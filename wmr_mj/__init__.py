@@ -1,5 +1,11 @@
 """wmr-mj: a differential-drive robot with a castor on MuJoCo contact physics and on the
-paper's ideal model, under PD, AFC and fuzzy PD-AFC control."""
+paper's ideal model, under PD, AFC and fuzzy PD-AFC control, or a controller of your own.
+
+The Python interface (docs/api.md): `simulate` runs a scenario and returns a `Run` (status,
+metrics, full-rate arrays), `load` reads a run folder back, and `register_controller`,
+`register_trajectory`, `register_disturbance` and `register_inertia` add names a scenario can
+use. Importing the package imports neither MuJoCo nor numpy.
+"""
 
 from wmr_mj import _checkout
 
@@ -7,3 +13,14 @@ from wmr_mj import _checkout
 _checkout.install()
 
 __version__ = "0.1.0"
+
+from wmr_mj.api import Run, load, simulate  # noqa: E402
+from wmr_mj.registry import (  # noqa: E402
+    register_controller,
+    register_disturbance,
+    register_inertia,
+    register_trajectory,
+)
+
+__all__ = ["Run", "__version__", "load", "register_controller", "register_disturbance",
+           "register_inertia", "register_trajectory", "simulate"]

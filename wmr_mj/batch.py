@@ -21,12 +21,9 @@ from wmr_mj.metrics import METRIC_KEYS
 from wmr_mj.outputs.completeness import check_run
 from wmr_mj.outputs.folder import FolderLock
 from wmr_mj.pool import spawn_pool
-from wmr_mj.scenario import label, resolve
+from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
+from wmr_mj.scenario import PLANTS, label, resolve
 
-TRAJECTORIES = ("circle", "leaf", "roundabout")
-CONTROLLERS = ("pd", "afc", "pd-afc")
-DISTURBANCES = ("none", "paper", "feasible")
-PLANTS = ("mujoco", "analytic")
 QUICK_DURATION = 60.0
 # The contract: the four keys, status, then the metric keys; diverged_at after them.
 SUMMARY_COLUMNS = ("trajectory", "controller", "disturbance", "plant", "status", *METRIC_KEYS,
@@ -35,12 +32,16 @@ SUMMARY_COLUMNS = ("trajectory", "controller", "disturbance", "plant", "status",
 READINGS_COLUMNS = ("reading", "trajectory", "plant", "status", *METRIC_KEYS, "diverged_at")
 
 
-def paper_matrix(duration: float, trajectories: Sequence[str] = TRAJECTORIES,
-                 controllers: Sequence[str] = CONTROLLERS,
-                 disturbances: Sequence[str] = DISTURBANCES,
+def paper_matrix(duration: float, trajectories: Sequence[str] | None = None,
+                 controllers: Sequence[str] | None = None,
+                 disturbances: Sequence[str] | None = None,
                  plants: Sequence[str] = PLANTS, base: str | Path | None = None
                  ) -> list[dict[str, Any]]:
-    """The resolved scenarios of the matrix, in a fixed order (trajectory-major)."""
+    """The resolved scenarios of the matrix, in a fixed order (trajectory-major). A kind left
+    None takes the names registered with the tag "paper" (wmr_mj/registry.py)."""
+    trajectories = TRAJECTORIES.names(tag="paper") if trajectories is None else trajectories
+    controllers = CONTROLLERS.names(tag="paper") if controllers is None else controllers
+    disturbances = DISTURBANCES.names(tag="paper") if disturbances is None else disturbances
     out = []
     for traj, ctrl, dist, plant in itertools.product(trajectories, controllers, disturbances,
                                                       plants):

@@ -1,6 +1,7 @@
 """Scenario -> the parts of a run: plant, reference table, controller, disturbance, sensors.
 
-The one place that knows both the plants and the controllers; nothing below it imports either.
+The one place that knows both the plants and the controllers (the latter through their
+registry, wmr_mj/registry.py); nothing below it imports either.
 """
 
 from __future__ import annotations
@@ -12,13 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from wmr_mj.controllers.base import make_controller
-from wmr_mj.controllers.inertia import make_inertia
-from wmr_mj.controllers.tracking import Gains
 from wmr_mj.disturbances import disturbance_table
 from wmr_mj.environment.registry import make_environment
 from wmr_mj.errors import InputError
 from wmr_mj.params import RobotParams, robot_params
+from wmr_mj.registry import CONTROLLERS
 from wmr_mj.sensors import Sensors
 from wmr_mj.trajectories.base import PSI, VX, VY, X, Y
 from wmr_mj.trajectories.registry import make_reference
@@ -65,7 +64,17 @@ def _warn_afc_stability(controller: Any, plant: Any) -> None:
         print(f"wmr-mj: warning: {why}", file=sys.stderr)
 
 
-def build(sc: dict[str, Any]) -> RunParts:
+def make_controller(sc: dict[str, Any], params: RobotParams) -> Any:
+    """The scenario's controller from its registered factory: factory(params=..., dt=...,
+    **options), the options being the `[controller]` keys other than `name`."""
+    c = sc["controller"]
+    options = {k: v for k, v in c.items() if k != "name"}
+    return CONTROLLERS.get(c["name"]).factory(params=params, dt=float(sc["dt"]), **options)
+
+
+def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
+    """The parts of a run of the resolved scenario `sc`; `controller`, an object, replaces the
+    one its `[controller]` table names."""
     params = robot_params(sc["robot"])
     dt, duration = float(sc["dt"]), float(sc["duration"])
     n = int(round(duration / dt))
@@ -73,7 +82,7 @@ def build(sc: dict[str, Any]) -> RunParts:
     env = make_environment(sc)
     reference = make_reference(sc["trajectory"])
     ref = reference.tabulate(t)
-    dist = disturbance_table(sc["disturbance"], t, params)
+    dist = disturbance_table(sc["disturbance"], t, params, dt)
     # The bounds on input (wmr_mj.errors) keep these finite; this makes sure no NaN or
     # infinity enters a run from its input whatever a trajectory's own options allow.
     for table, key in ((ref, "trajectory"), (dist, "disturbance")):
@@ -90,12 +99,8 @@ def build(sc: dict[str, Any]) -> RunParts:
         from wmr_mj.plants.analytic import AnalyticPlant
 
         plant = AnalyticPlant(params, dt=dt)
-    c = sc["controller"]
-    controller = make_controller(
-        c["name"], params=params, inertia=make_inertia(c["inertia"], params=params), dt=dt,
-        form=c["form"], gains=Gains(tuple(c["kp"]), tuple(c["kd"])),
-        feedforward=c["feedforward"], accel_filter_hz=c["accel_filter_hz"],
-        afc_loop=c["afc_loop"], afc_predict=c["afc_predict"])
+    if controller is None:
+        controller = make_controller(sc, params)
     plant.reset(*initial_state(ref[0], params))
     _warn_afc_stability(controller, plant)
     sensors = Sensors(sc["sensors"], n, sc["seed"])

@@ -81,11 +81,14 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="wmr-mj", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
+    from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
+
     r = sub.add_parser("run", help="run one scenario")
     r.add_argument("--config", help="scenario TOML (flags override it)")
-    r.add_argument("--trajectory", help="circle | leaf | roundabout | PATH.csv")
-    r.add_argument("--controller", choices=["pd", "afc", "pd-afc"])
-    r.add_argument("--disturbance", choices=["none", "paper", "feasible"])
+    r.add_argument("--trajectory", help=" | ".join([*TRAJECTORIES.names(), "PATH.csv"]))
+    # The names registered here, in this process or by installed packages (wmr_mj/registry.py).
+    r.add_argument("--controller", choices=CONTROLLERS.names())
+    r.add_argument("--disturbance", choices=DISTURBANCES.names())
     r.add_argument("--plant", choices=["mujoco", "analytic"])
     r.add_argument("--duration", type=_positive_float("--duration"), help="seconds")
     r.add_argument("--dt", type=_positive_float("--dt"), help="control step, seconds")
@@ -117,11 +120,13 @@ def _parser() -> argparse.ArgumentParser:
                     help="worker processes (default: all "
                     "cores)")
     pp.add_argument("--config", help="scenario TOML applied to every run (e.g. a [robot] table)")
-    for flag, values in (("--trajectories", "circle,leaf,roundabout"),
-                         ("--controllers", "pd,afc,pd-afc"),
-                         ("--disturbances", "none,paper,feasible"),
-                         ("--plants", "mujoco,analytic")):
-        pp.add_argument(flag, default=values, help=f"a subset of {values}")
+    for flag, registry in (("--trajectories", TRAJECTORIES), ("--controllers", CONTROLLERS),
+                           ("--disturbances", DISTURBANCES)):
+        # The default is read when the command runs: an installed package's names are tagged
+        # only once imported.
+        pp.add_argument(flag, help=f"a subset of {','.join(registry.names())} (default: those "
+                        f"tagged 'paper', {','.join(_declared_paper(registry))})")
+    pp.add_argument("--plants", default="mujoco,analytic", help="a subset of mujoco,analytic")
     from wmr_mj.readings import NAMES as READING_NAMES
 
     pp.add_argument("--readings", default=",".join(READING_NAMES),
@@ -149,6 +154,12 @@ def _parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("replay", help="open a .rrd recording in the rerun viewer")
     rp.add_argument("file")
     return p
+
+
+def _declared_paper(registry: Any) -> list[str]:
+    """The names tagged 'paper' whose tags are known without importing anything."""
+    return [n for n in registry.names() if not registry.get(n).plugin
+            and "paper" in registry.get(n).tags]
 
 
 def _parse_set(items: list[str]) -> dict[str, Any]:
@@ -254,11 +265,18 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     duration = a.duration or (QUICK if a.quick else 360.0)
     out = Path(a.out) if a.out else DEFAULT_OUT / ("paper-quick" if a.quick else "paper")
     check_out_dir(out, files=("summary.csv", "readings.csv", "report.md", "paper.rrd"))
-    trajectories = _subset("--trajectories", a.trajectories, batch.TRAJECTORIES)
-    disturbances = _subset("--disturbances", a.disturbances, batch.DISTURBANCES)
+    from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
+
+    def named(flag: str, text: str | None, registry: Any) -> list[str]:
+        if text is None:
+            return list(registry.names(tag="paper"))
+        return _subset(flag, text, registry.names())
+
+    trajectories = named("--trajectories", a.trajectories, TRAJECTORIES)
+    disturbances = named("--disturbances", a.disturbances, DISTURBANCES)
     plants = _subset("--plants", a.plants, batch.PLANTS)
     scenarios = batch.paper_matrix(
-        duration, trajectories, _subset("--controllers", a.controllers, batch.CONTROLLERS),
+        duration, trajectories, named("--controllers", a.controllers, CONTROLLERS),
         disturbances, plants, base=a.config)
     from wmr_mj import readings as rd
 

@@ -91,24 +91,25 @@ def first_steps(steps: int = 3, variant: str = "as is",
     chassis_dof = int(m.joint("root").dofadr[0])
     f6 = np.zeros(6)
     out = []
-    for k in range(steps):
-        tau = ctrl.step(plant.obs, parts.ref[k].tolist())
-        dr, dl = float(parts.dist[k, 0]), float(parts.dist[k, 1])
-        plant.step(*tau, dr, dl)
-        # Contact forces of the step just taken: mj_step leaves the constraint forces of the
-        # state it started from, which are the ones that acted during the step.
-        normal, friction = [0.0, 0.0], [0.0, 0.0]
-        for i in range(d.ncon):
-            c = d.contact[i]
-            for w, g in enumerate(wheel_geoms):
-                if {c.geom1, c.geom2} == {g, floor}:
-                    mujoco.mj_contactForce(m, d, i, f6)
-                    normal[w] += float(f6[0])
-                    friction[w] += math.hypot(f6[1], f6[2])
-        v = d.qvel
-        out.append(StepForces(float(d.time), float(v[chassis_dof + 2]),
-                              float(v[chassis_dof + 4]), (normal[0], normal[1]),
-                              (friction[0], friction[1]), (dr, dl)))
+    with plant.stepping():  # MuJoCo's warnings kept, as in a run
+        for k in range(steps):
+            tau = ctrl.step(plant.obs, parts.ref[k].tolist())
+            dr, dl = float(parts.dist[k, 0]), float(parts.dist[k, 1])
+            plant.step(*tau, dr, dl)
+            # Contact forces of the step just taken: mj_step leaves the constraint forces of the
+            # state it started from, which are the ones that acted during the step.
+            normal, friction = [0.0, 0.0], [0.0, 0.0]
+            for i in range(d.ncon):
+                c = d.contact[i]
+                for w, g in enumerate(wheel_geoms):
+                    if {c.geom1, c.geom2} == {g, floor}:
+                        mujoco.mj_contactForce(m, d, i, f6)
+                        normal[w] += float(f6[0])
+                        friction[w] += math.hypot(f6[1], f6[2])
+            v = d.qvel
+            out.append(StepForces(float(d.time), float(v[chassis_dof + 2]),
+                                  float(v[chassis_dof + 4]), (normal[0], normal[1]),
+                                  (friction[0], friction[1]), (dr, dl)))
     return out
 
 

@@ -9,6 +9,7 @@ at a time, because indexing numpy arrays element by element costs more than the 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import time
@@ -54,6 +55,9 @@ class _PythonSteps:
         self.ref, self.dist, self.max_error = ref, dist, max_error
         self.mem = memoryview(buf).cast("B")  # pack_into writes the doubles straight into buf
         self.k = 0
+        # The logged extras, resolved once: read per step where the controller has them all,
+        # NaN where it has none, looked up with a default otherwise (controllers/base.py).
+        self.extras = _extras(controller)
 
     def __call__(self, k0: int, k1: int) -> str | None:
         """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k."""
@@ -67,6 +71,7 @@ class _PythonSteps:
         if algebraic(controller):
             respond, step_plant = plant.respond, plant.step_responded
             refine, resolve = getattr(plant, "refine", None), controller.resolve
+        extras, nan = self.extras, math.nan
         noisy = sensors.active
         ba, bt = (sensors.ba, sensors.bt) if noisy else (0.0, 0.0)
         max_error = self.max_error
@@ -88,9 +93,16 @@ class _PythonSteps:
                             return unsolved()
                         tr, tl = resolve()
                         solves += 1
-                pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
-                     tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
-                     controller.estimate_r, controller.estimate_l)
+                if extras is _ALL:
+                    pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
+                         tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
+                         controller.estimate_r, controller.estimate_l)
+                elif extras is _NONE:
+                    pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
+                         tr, tl, dr, dl, nan, nan, nan, nan)
+                else:
+                    pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
+                         tr, tl, dr, dl, *(getattr(controller, a, nan) for a in _EXTRAS))
                 step_plant(tr, tl, dr, dl)
                 if noisy:
                     # Sensors.apply, inlined (same operations in the same order).
@@ -112,6 +124,16 @@ class _PythonSteps:
             return None
         finally:
             self.k = k
+
+
+# What the loop logs of a controller besides its torques, where it has them (controllers/base.py).
+_EXTRAS = ("inertia_r", "inertia_l", "estimate_r", "estimate_l")
+_ALL, _NONE, _SOME = "all", "none", "some"
+
+
+def _extras(controller) -> str:
+    have = [hasattr(controller, a) for a in _EXTRAS]
+    return _ALL if all(have) else _NONE if not any(have) else _SOME
 
 
 def algebraic(controller) -> bool:
@@ -163,6 +185,7 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     # step before, or of that step: estimate_lag), aligned in `est` at the end. Rows never
     # reached stay NaN.
     buf = np.full((n, _ROW), np.nan)
+    controller.reset()
     wire_response(plant, controller)
     fast = None
     t0 = time.perf_counter()
@@ -178,6 +201,9 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     if on_frame is None or frame_every <= 0:
         frame_every = 0
     k = 0
+    # A plant's set-up while it steps (MuJoCo's: keep its warnings for the health check).
+    stepping = getattr(plant, "stepping", contextlib.nullcontext)()
+    stepping.__enter__()
     try:
         while k < n:
             if frame_every and k % frame_every == 0:
@@ -201,6 +227,8 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
         # A state gone NaN or infinite between two health checks reaches math.* or the IN table.
         status, reason, diverged_at = "diverged", f"non-finite state ({e})", \
             step_time(steps.k, dt)
+    finally:
+        stepping.__exit__(None, None, None)
     if fast is not None:
         fast.sync()
     k = steps.k

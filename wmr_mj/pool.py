@@ -56,8 +56,22 @@ def die_with_parent(parent_pid: int) -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+def _init_worker(parent_pid: int, registrations: list) -> None:
+    """Pool initializer: end with the parent, and know the names registered in it."""
+    die_with_parent(parent_pid)
+    from wmr_mj.registry import replay
+
+    replay(registrations)
+
+
 def spawn_pool(workers: int) -> cf.ProcessPoolExecutor:
-    """A pool of `workers` fresh interpreters (spawn) that end with this process."""
+    """A pool of `workers` fresh interpreters (spawn) that end with this process. The names
+    registered in this process (wmr_mj.register_controller, ...) are registered in each worker
+    too, where their factories can be pickled (a module-level function or class); the workers
+    find the entry-point names themselves."""
+    from wmr_mj.registry import in_process_registrations
+
     # spawn: a clean interpreter per worker (MuJoCo and rerun hold threads and GL state)
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                  initializer=die_with_parent, initargs=(os.getpid(),))
+                                  initializer=_init_worker,
+                                  initargs=(os.getpid(), in_process_registrations()))

@@ -1,4 +1,5 @@
-"""One scenario, end to end: build, loop, metrics, files. What `wmr-mj run` does."""
+"""One scenario, end to end: build, loop, metrics, files. What `wmr-mj run` does, and what
+wmr_mj.simulate runs (`execute`, which can keep the arrays)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -106,15 +108,31 @@ class Progress:
 
 def applied_disturbance(sc: dict[str, Any], params) -> dict[str, Any]:
     """What the disturbance was, as applied: its amplitude (N m; for `feasible` a fraction of the
-    friction bound, whatever `amplitude` says) and the bound mu N r a drive wheel's friction with
-    MuJoCo's floor passes (N m), so that a reader can compare the two without the model."""
-    from wmr_mj.disturbances import amplitude
+    friction bound, whatever `amplitude` says; None for a disturbance whose factory does not
+    say, through an `amplitude(spec, params)` attribute) and the bound mu N r a drive wheel's
+    friction with MuJoCo's floor passes (N m), so that a reader can compare the two without the
+    model."""
     from wmr_mj.model import friction_bound
+    from wmr_mj.registry import DISTURBANCES
 
     spec = sc["disturbance"]
-    applied = 0.0 if spec["name"] == "none" else amplitude(spec, params)
-    return {"name": spec["name"], "mode": spec.get("mode", "both"), "amplitude": applied,
+    says = getattr(DISTURBANCES.get(spec["name"]).factory, "amplitude", None)
+    return {"name": spec["name"], "mode": spec.get("mode"),
+            "amplitude": float(says(spec, params)) if callable(says) else None,
             "friction_bound": friction_bound(params)}
+
+
+@dataclass
+class Outcome:
+    """One simulated run: `result` is what metrics.json holds (before the files' own entries),
+    `timeseries` the full-rate log (timeseries()), `parts` what it was built from, `frames` the
+    video's (step, qpos) snapshots, `res` the loop's result."""
+
+    result: dict[str, Any]
+    timeseries: dict[str, np.ndarray] | None
+    parts: RunParts | None
+    frames: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    res: LoopResult | None = None
 
 
 def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
@@ -125,10 +143,19 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
     InputError) and first cleared of every output of an earlier run. An OSError while writing
     is an OutputError; metrics.json, written last, lists every file with its sha256
     (outputs/completeness.py)."""
+    return execute(sc, out, rerun=rerun, video=video, progress=progress).result
+
+
+def execute(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
+            video: bool = False, progress: bool | None = None, controller: Any = None,
+            keep: bool = False) -> Outcome:
+    """As run_scenario, with `controller` (an object) in place of the one the scenario names,
+    returning the Outcome. With `keep` it holds the full-rate arrays; without, they are let go
+    while the files are written (a 360 s run's peak memory)."""
     # Built first: the builders check what validation cannot (a trajectory's options), and bad
     # input must leave no folder behind.
     try:
-        parts = build(sc)
+        parts = build(sc, controller)
     except KeyboardInterrupt:
         # Interrupted before the run began (a long run's tables take seconds to build): the
         # earlier run's files in `out` would stand for a run that was not asked for.
@@ -137,10 +164,15 @@ def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = Tr
                 clear_run_files(out)
         raise
     if out is None:
-        return _run(sc, parts, None, rerun=rerun, video=video, progress=progress)
+        outcome = _simulate(sc, parts, video=video, progress=progress)
+        if not keep:
+            outcome.timeseries = outcome.res = outcome.parts = None
+        return outcome
     with FolderLock(out):
         clear_run_files(out)
-        return _run(sc, parts, Path(out), rerun=rerun, video=video, progress=progress)
+        outcome = _simulate(sc, parts, video=video, progress=progress)
+        write_run(Path(out), outcome, rerun=rerun, video=video, keep=keep)
+        return outcome
 
 
 def _write_metrics(out: Path, result: dict[str, Any], files: dict[str, Any]) -> None:
@@ -151,8 +183,8 @@ def _write_metrics(out: Path, result: dict[str, Any], files: dict[str, Any]) -> 
     atomic_write_json(out / METRICS, doc)
 
 
-def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, video: bool,
-         progress: bool | None) -> dict[str, Any]:
+def _simulate(sc: dict[str, Any], parts: RunParts, *, video: bool, progress: bool | None
+              ) -> Outcome:
     from wmr_mj.scenario import label
 
     frames: list[tuple[int, np.ndarray]] = []
@@ -175,11 +207,16 @@ def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, 
     ts = timeseries(res, parts.ref)
     p = parts.params
     env = parts.environment
+    # Whether the controller estimates the disturbance: its own word (`afc`), else whether it
+    # logged an estimate at all (controllers/base.py).
+    has_afc = getattr(parts.controller, "afc", None)
+    if has_afc is None:
+        has_afc = bool(np.isfinite(res.estimate).any())
     metrics = compute_metrics(
         ts, parts.plant.dt, collisions=parts.plant.env_contacts,
         clearance=env.distance if env is not None else None,
         footprint=(p.chassis_rear, p.chassis_front, p.chassis_half_width),
-        has_afc=parts.controller.afc)
+        has_afc=bool(has_afc))
     if res.status == "diverged":
         res.reason = explained(res.reason, friction_note(
             plant_friction_bound(parts.plant), parts.dist, res.steps))
@@ -202,55 +239,90 @@ def _run(sc: dict[str, Any], parts: RunParts, out: Path | None, *, rerun: bool, 
                    "compiled": res.compiled, "compile_s": res.compile_s},
         "provenance": provenance(sc["seed"]),
     }
-    if out is not None:
-        files = {SCENARIO: atomic_write_text(out / SCENARIO, to_toml(sc))}
-        if res.status == "interrupted":
-            # Stop within a second: only the report that says the run did not finish.
-            _write_metrics(out, result, files)
-            return result
-        # Decimated for the file only: the metrics above, run.rrd and the video use the full
-        # rate (a 360 s run at 1 kHz is 69 MB of npz, and writing it cost more than the rrd).
-        written, stride = written_timeseries(ts, parts.plant.dt,
-                                             float(sc["output"]["timeseries_hz"]))
-        result["timeseries"] = {"hz": 1.0 / float(written["dt"]), "dt": float(written["dt"]),
-                                "stride": stride, "rows": len(written["t"])}
-        files[TIMESERIES] = atomic_savez(out / TIMESERIES, **written)
-        if rerun:
-            from wmr_mj.outputs.recording import record_runs
+    return Outcome(result, ts, parts, frames, res)
 
-            meta = {"trajectory": Path(sc["trajectory"]["name"]).stem,
-                    "controller": sc["controller"]["name"],
-                    "disturbance": sc["disturbance"]["name"], "plant": sc["plant"],
-                    "status": res.status, "diverged_at": res.diverged_at}
-            # From the written rows when the recording's are among them (50 Hz of a 100 Hz
-            # file: every other row): the same rows, without record_runs' scans of the full
-            # log for its valid end (~25 ms for 360k rows: the log's columns are interleaved, so
-            # each scan reads the whole buffer).
-            rec_log = ts if stride_for(parts.plant.dt, RECORDING_HZ) % stride else written
-            if rec_log is written and not video:
-                # Copies of the written rows (7 MB for 360 s) let the full-rate arrays go before
-                # rerun's import and the recording, together ~80 MB: a 360 s run's peak memory
-                # is one of the benchmark's targets (bench/run.py).
-                rec_log = {k: np.array(v) for k, v in written.items()}
-                del ts, written
-                res.log = res.estimate = parts.ref = parts.dist = parts.t = None
-                parts.sensors.release()
-            files[RECORDING] = record_runs(
-                out / RECORDING, [(meta, rec_log)],
-                obstacles=env.obstacle_dicts() if env is not None else None)
-        if video and frames:
-            from wmr_mj.outputs.video import render_video
 
-            ks = np.array([k for k, _ in frames if k < res.steps] or [0])
-            qpos = np.stack([q for k, q in frames if k < res.steps] or [frames[0][1]])
-            err = np.hypot(*(parts.ref[ks, :2] - ts["p"][ks]).T)
-            result["video"] = render_video(
-                out / VIDEO, parts.plant.model, ks * parts.plant.dt, qpos,
-                parts.ref[:, :2], ts["p"][ks], err, fps=VIDEO_FPS)
-            try:
-                files[VIDEO] = file_digest(out / VIDEO)
-            except OSError as e:
-                raise OutputError.from_os(out / VIDEO, e, action="read back") from None
-        # metrics.json last: it vouches for the files it lists.
+def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = False,
+              keep: bool = True, row_dt: float | None = None) -> None:
+    """Write a run's files into `out` (held and cleared by the caller) as `wmr-mj run` does:
+    scenario.toml, timeseries.npz (rows at about output.timeseries_hz), run.rrd (`rerun`),
+    video.mp4 (`video`, from the outcome's frames and plant), metrics.json last. `row_dt`: the
+    spacing of the outcome's rows (s), the control step unless given (a run read back from its
+    files). Without `keep` the outcome's full-rate arrays are let go once written."""
+    result, ts, parts = outcome.result, outcome.timeseries, outcome.parts
+    sc = result["scenario"]
+    files = {SCENARIO: atomic_write_text(out / SCENARIO, to_toml(sc))}
+    if result["status"] == "interrupted" or ts is None:
+        # Stop within a second: only the report that says the run did not finish.
         _write_metrics(out, result, files)
-    return result
+        return
+    dt = float(sc["dt"]) if row_dt is None else float(row_dt)
+    hz = float(sc["output"]["timeseries_hz"])
+    # Decimated for the file only: the metrics above, run.rrd and the video use the full
+    # rate (a 360 s run at 1 kHz is 69 MB of npz, and writing it cost more than the rrd).
+    written, stride = written_timeseries(ts, dt, hz)
+    if row_dt is not None:
+        # The file counts its rows' spacing in control steps, as a run's own file does.
+        written["stride"] = np.int64(round(float(written["dt"]) / float(sc["dt"])))
+    result["timeseries"] = {"hz": 1.0 / float(written["dt"]), "dt": float(written["dt"]),
+                            "stride": int(written["stride"]), "rows": len(written["t"])}
+    files[TIMESERIES] = atomic_savez(out / TIMESERIES, **written)
+    if rerun:
+        from wmr_mj.outputs.recording import record_runs
+
+        env = parts.environment if parts is not None else _environment(sc)
+        meta = {"trajectory": Path(sc["trajectory"]["name"]).stem,
+                "controller": sc["controller"]["name"],
+                "disturbance": sc["disturbance"]["name"], "plant": sc["plant"],
+                "status": result["status"], "diverged_at": result["diverged_at"]}
+        # From the written rows when the recording's are among them (50 Hz of a 100 Hz
+        # file: every other row): the same rows, without record_runs' scans of the full
+        # log for its valid end (~25 ms for 360k rows: the log's columns are interleaved, so
+        # each scan reads the whole buffer).
+        rec_log = ts if stride_for(dt, RECORDING_HZ) % stride else written
+        if rec_log is written and not video and not keep:
+            # Copies of the written rows (7 MB for 360 s) let the full-rate arrays go before
+            # rerun's import and the recording, together ~80 MB: a 360 s run's peak memory
+            # is one of the benchmark's targets (bench/run.py).
+            rec_log = {k: np.array(v) for k, v in written.items()}
+            del ts, written
+            outcome.timeseries = None
+            if outcome.res is not None:
+                outcome.res.log = outcome.res.estimate = None
+            if parts is not None:
+                parts.ref = parts.dist = parts.t = None
+                parts.sensors.release()
+        files[RECORDING] = record_runs(
+            out / RECORDING, [(meta, rec_log)],
+            obstacles=env.obstacle_dicts() if env is not None else None)
+    frames, res = outcome.frames, outcome.res
+    if video and frames and parts is not None and res is not None:
+        from wmr_mj.outputs.video import render_video
+
+        ts = outcome.timeseries
+        ks = np.array([k for k, _ in frames if k < res.steps] or [0])
+        qpos = np.stack([q for k, q in frames if k < res.steps] or [frames[0][1]])
+        err = np.hypot(*(parts.ref[ks, :2] - ts["p"][ks]).T)
+        result["video"] = render_video(
+            out / VIDEO, parts.plant.model, ks * parts.plant.dt, qpos,
+            parts.ref[:, :2], ts["p"][ks], err, fps=VIDEO_FPS)
+        try:
+            files[VIDEO] = file_digest(out / VIDEO)
+        except OSError as e:
+            raise OutputError.from_os(out / VIDEO, e, action="read back") from None
+    # metrics.json last: it vouches for the files it lists.
+    _write_metrics(out, result, files)
+
+
+def save_run(out: str | Path, outcome: Outcome, *, rerun: bool = True,
+             row_dt: float | None = None) -> None:
+    """Write `outcome` into `out` as a run's folder (held, cleared, then written: write_run)."""
+    with FolderLock(out):
+        clear_run_files(out)
+        write_run(Path(out), outcome, rerun=rerun, keep=True, row_dt=row_dt)
+
+
+def _environment(sc: dict[str, Any]) -> Any:
+    from wmr_mj.environment.registry import make_environment
+
+    return make_environment(sc)

@@ -12,16 +12,17 @@ from __future__ import annotations
 
 import copy
 import difflib
-import math
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
-from wmr_mj.disturbances import DISTURBANCE_DEFAULTS
-from wmr_mj.disturbances import MODES as DISTURBANCE_MODES
-from wmr_mj.disturbances import NAMES as DISTURBANCE_NAMES
+from wmr_mj.checks import choice as _choice
+from wmr_mj.checks import fmt as _fmt  # noqa: F401  (kept for callers of the old name)
+from wmr_mj.checks import number as _number
+from wmr_mj.checks import zero_or_at_least as _zero_or_at_least
 from wmr_mj.errors import (
     MAX_DIVERGENCE_ERROR,
     MAX_MAGNITUDE,
@@ -32,50 +33,33 @@ from wmr_mj.errors import (
     InputError,
     check_magnitude,
     is_number,
-    within,
 )
+from wmr_mj.registry import CONTROLLERS, DISTURBANCES, Entry, Registry
 from wmr_mj.sensors import SENSOR_DEFAULTS
 
 PLANTS = ("mujoco", "analytic")
-CONTROLLER_NAMES = ("pd", "afc", "pd-afc")
+# The names the defaults pick (the paper's set-up).
+DEFAULT_NAMES = {"trajectory": "circle", "controller": "pd-afc", "disturbance": "paper"}
 
 
-def _controller_defaults() -> dict[str, Any]:
-    from wmr_mj.controllers.inertia import INERTIA_DEFAULTS
+def _trajectory_defaults(name: str) -> dict[str, Any]:
+    from wmr_mj.trajectories.registry import trajectory_defaults
 
-    return {
-        "name": "pd-afc",
-        "form": "velocity",
-        "kp": [0.98, 0.98, 0.98],
-        "kd": [0.005, 0.005, 0.005],
-        "feedforward": True,
-        "accel_filter_hz": 0.0,
-        # How the AFC inner loop is closed (controllers/tracking.py): "sampled" or "algebraic";
-        # "linear" extrapolates the sampled loop's estimate one step.
-        "afc_loop": "sampled",
-        "afc_predict": "none",
-        "inertia": copy.deepcopy(INERTIA_DEFAULTS),
-    }
-
-
-def _trajectory_defaults() -> dict[str, dict[str, Any]]:
-    import wmr_mj.environment.registry  # noqa: F401  (registers the roundabout trajectory)
-    from wmr_mj.trajectories.registry import TRAJECTORY_DEFAULTS
-
-    return TRAJECTORY_DEFAULTS
+    return trajectory_defaults(name)
 
 
 def defaults() -> dict[str, Any]:
-    TRAJECTORY_DEFAULTS = _trajectory_defaults()
-
+    """The default scenario: each named table starts from its entry's defaults
+    (wmr_mj/registry.py)."""
+    traj, ctrl, dist = (DEFAULT_NAMES[k] for k in ("trajectory", "controller", "disturbance"))
     return {
         "plant": "mujoco",
         "duration": 360.0,
         "dt": 0.001,
         "seed": 0,
-        "trajectory": {"name": "circle", **copy.deepcopy(TRAJECTORY_DEFAULTS["circle"])},
-        "controller": _controller_defaults(),
-        "disturbance": dict(DISTURBANCE_DEFAULTS),
+        "trajectory": {"name": traj, **_trajectory_defaults(traj)},
+        "controller": {"name": ctrl, **CONTROLLERS.get(ctrl).defaults()},
+        "disturbance": {"name": dist, **DISTURBANCES.get(dist).defaults()},
         "sensors": dict(SENSOR_DEFAULTS),
         "robot": {"preset": "paper"},
         "divergence": {"max_error": 1e9},
@@ -87,8 +71,15 @@ def defaults() -> dict[str, Any]:
     }
 
 
-# Tables whose keys are checked by the module that owns them, not against DEFAULTS.
-_OPEN_TABLES = {"trajectory", "robot", "controller.inertia"}
+# Tables whose keys are checked by the module that owns them, not against DEFAULTS, and the
+# tables within them: a key they do not have yet is taken as it is (a key they have is merged,
+# a nested table too).
+_OPEN_TABLES = {"trajectory", "robot", "controller", "disturbance", "controller.inertia"}
+# Tables named by a registry entry: a table that names another entry starts from that entry's
+# defaults (trajectories always; controllers and disturbances where the new entry's defaults
+# differ from the old one's, so that pd, afc and pd-afc share their gains, and none, paper and
+# feasible their sinusoid).
+_NAMED = {"controller": CONTROLLERS, "disturbance": DISTURBANCES}
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
@@ -106,91 +97,124 @@ def load_toml(path: str | Path) -> dict[str, Any]:
 
 
 def merge(base: dict[str, Any], over: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Deep-merge `over` into a copy of `base`, refusing keys `base` does not know."""
+    """Deep-merge `over` into a copy of `base`, refusing keys `base` does not know (except in
+    an open table). Within a table, the key that picks its entry (`name`, or `kind` for the IN
+    estimator) is applied before the others, whatever their order."""
     out = copy.deepcopy(base)
+    table = prefix.rstrip(".")
+    is_open = any(table == t or table.startswith(f"{t}.") for t in _OPEN_TABLES)
     for key, value in over.items():
         dotted = f"{prefix}{key}"
-        if prefix.rstrip(".") in _OPEN_TABLES:
-            out[key] = copy.deepcopy(value)
-            continue
         if key not in out:
+            if is_open:
+                out[key] = copy.deepcopy(value)
+                continue
             near = difflib.get_close_matches(key, list(out), n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise InputError(dotted, value, f"a key among {sorted(out)}{hint}")
         if isinstance(out[key], dict):
             if not isinstance(value, dict):
                 raise InputError(dotted, value, "a table")
-            if (key == "trajectory" and isinstance(value.get("name"), str)
-                    and value["name"] != out[key].get("name")):
-                # A different trajectory starts from its own defaults, not the circle's.
-                out[key] = {"name": value["name"],
-                            **copy.deepcopy(_trajectory_defaults().get(value["name"], {}))}
-            if (dotted == "controller.inertia" and isinstance(value.get("kind"), str)
-                    and value["kind"] != out[key].get("kind")):
-                from wmr_mj.controllers.inertia import switch_kind
-
-                out[key] = switch_kind(out[key], value["kind"])
+            out[key] = _switched(dotted, out[key], value)
             out[key] = merge(out[key], value, f"{dotted}.")
         else:
             out[key] = copy.deepcopy(value)
     return out
 
 
+def _switched(dotted: str, current: dict[str, Any], value: dict[str, Any]) -> dict[str, Any]:
+    """The table `current` as `value` is about to be merged into it: restarted from the defaults
+    of the entry `value` names, where it names another one (see _NAMED)."""
+    if dotted == "controller.inertia":
+        kind = value.get("kind")
+        if isinstance(kind, str) and kind != current.get("kind"):
+            from wmr_mj.controllers.inertia import switch_kind
+
+            return switch_kind(current, kind)
+        return current
+    name = value.get("name")
+    if not isinstance(name, str) or name == current.get("name"):
+        return current
+    if dotted == "trajectory":
+        # A different trajectory starts from its own defaults, not the circle's.
+        known = name.lower().endswith(".csv") or name in _trajectory_names()
+        return {"name": name, **(_trajectory_defaults(name) if known else {})}
+    registry = _NAMED.get(dotted)
+    if registry is None:
+        return current
+    new = registry.get(name).defaults()
+    old_name = current.get("name")
+    if isinstance(old_name, str) and old_name in registry and \
+            registry.get(old_name).defaults() == new:
+        return current
+    return {"name": name, **new}
+
+
+def _trajectory_names() -> tuple[str, ...]:
+    from wmr_mj.registry import TRAJECTORIES
+
+    return TRAJECTORIES.names()
+
+
+def nested(dotted: dict[str, Any]) -> dict[str, Any]:
+    """Dotted keys ({'trajectory.period': 100}) as one nested table, whatever their order; a
+    key whose value is a table and a dotted key under it combine. None values are left out
+    (a flag not given)."""
+    out: dict[str, Any] = {}
+    # Shallow keys first: a whole table given as one value must not replace keys set below it.
+    for key in sorted(dotted, key=lambda k: k.count(".")):
+        value = dotted[key]
+        if value is None:
+            continue
+        parts = key.split(".")
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise InputError(".".join(parts[:i + 1]), child,
+                                 f"a table (a key under it is given: {key})")
+            node = child
+        last = parts[-1]
+        if isinstance(value, dict):
+            value = nested(value)
+            if isinstance(node.get(last), dict):
+                value = _combine(value, node[last])
+        node[last] = value
+    return out
+
+
+def _combine(shallow: dict[str, Any], deep: dict[str, Any]) -> dict[str, Any]:
+    out = dict(shallow)
+    for k, v in deep.items():
+        out[k] = _combine(out[k], v) if isinstance(out.get(k), dict) and isinstance(v, dict) \
+            else v
+    return out
+
+
 def set_dotted(table: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
     """Return a copy of `table` with `dotted` (e.g. 'disturbance.amplitude') set to value."""
-    over: dict[str, Any] = {}
-    node = over
-    parts = dotted.split(".")
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
-    node[parts[-1]] = value
-    return merge(table, over)
+    return merge(table, nested({dotted: value}))
 
 
-def resolve(config: str | Path | None = None, overrides: dict[str, Any] | None = None
-            ) -> dict[str, Any]:
-    """Defaults < TOML < overrides (dotted keys), validated."""
+def resolve(config: str | Path | Mapping[str, Any] | None = None,
+            overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Defaults < config < overrides, validated.
+
+    `config`: a TOML file, or a table shaped like one (nested dicts; dotted keys such as
+    'controller.name' are taken apart). `overrides`: dotted keys (command-line flags, sweep
+    values; None means not given). Each layer is merged at once, so the order of its keys does
+    not matter: `trajectory.period` given before `trajectory.name` applies to the named path.
+    A layer that names another trajectory (or a controller or disturbance with other options)
+    starts that table from its defaults: what a lower layer set there is dropped.
+    """
     sc = defaults()
-    if config is not None:
+    if isinstance(config, Mapping):
+        sc = merge(sc, nested(dict(config)))
+    elif config is not None:
         sc = merge(sc, load_toml(config))
-    for key, value in (overrides or {}).items():
-        if value is not None:
-            sc = set_dotted(sc, key, value)
+    if overrides:
+        sc = merge(sc, nested(dict(overrides)))
     return validate(sc)
-
-
-def _fmt(x: float) -> str:
-    return str(x) if isinstance(x, int) else f"{x:g}"
-
-
-def _number(sc: dict[str, Any], key: str, lo: float | None = None, lo_open: bool = True,
-            integer: bool = False, note: str = "", hi: float = MAX_MAGNITUDE) -> None:
-    node: Any = sc
-    for part in key.split("."):
-        node = node[part]
-    ok = within(node, hi)
-    if ok and integer:
-        ok = isinstance(node, int) or float(node).is_integer()
-    if ok and lo is not None:
-        ok = node > lo if lo_open else node >= lo
-    if not ok:
-        kind = "an integer" if integer else "a finite number"
-        if lo is None:
-            bound = f" within ±{_fmt(hi)}"
-        else:
-            bound = f" {'>' if lo_open else '>='} {_fmt(lo)} and <= {_fmt(hi)}"
-        raise InputError(key, node, f"{kind}{bound}{note}")
-
-
-def _choice(value: Any, key: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise InputError(key, value, f"one of {list(allowed)}")
-
-
-def _zero_or_at_least(value: Any, key: str, lo: float, unit: str) -> None:
-    """A small positive value that divides (a time, a rate) is refused: 0 or at least lo."""
-    if 0 < value < lo:
-        raise InputError(key, value, f"0, or a number >= {lo:g} and <= {MAX_MAGNITUDE:g}{unit}")
 
 
 # Numbers bounded otherwise than by MAX_MAGNITUDE (every other number of a scenario is within it),
@@ -216,7 +240,6 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
 
     The bounds are wmr_mj.errors' (README, "Bounds").
     """
-    from wmr_mj.controllers.inertia import make_inertia
     from wmr_mj.params import robot_params
 
     _choice(sc["plant"], "plant", PLANTS)
@@ -234,31 +257,10 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
         # a rounded step count would run another duration than the one recorded
         raise InputError("dt", dt, f"a divisor of duration ({duration:g} s / {dt:g} s = "
                          f"{steps:.6g} steps, not a whole number)")
-    c = sc["controller"]
-    _choice(c["name"], "controller.name", CONTROLLER_NAMES)
-    _choice(c["form"], "controller.form", ("velocity", "position"))
-    for g in ("kp", "kd"):
-        v = c[g]
-        if is_number(v):
-            c[g] = v = [float(v)] * 3
-        if not (isinstance(v, list) and len(v) == 3 and all(within(x) for x in v)):
-            raise InputError(f"controller.{g}", v,
-                             f"a number or 3 numbers [x, y, phi] within ±{MAX_MAGNITUDE:g}")
-    if not isinstance(c["feedforward"], bool):
-        raise InputError("controller.feedforward", c["feedforward"], "true or false")
-    _number(sc, "controller.accel_filter_hz", 0.0, lo_open=False)
-    _zero_or_at_least(c["accel_filter_hz"], "controller.accel_filter_hz", MIN_POSITIVE,
-                      " Hz (0 = off)")
-    _check_afc_loop(sc)
-    dist = sc["disturbance"]
-    _choice(dist["name"], "disturbance.name", DISTURBANCE_NAMES)
-    _choice(dist["mode"], "disturbance.mode", DISTURBANCE_MODES)
-    for k in ("amplitude", "phase"):
-        _number(sc, f"disturbance.{k}")
-    # Faster than the Nyquist rate the sampled disturbance is another, slower one.
-    _number(sc, "disturbance.frequency", hi=math.pi / dt, note=" (rad/s: the Nyquist rate pi/dt)")
-    _number(sc, "disturbance.fraction", 0.0, lo_open=False,
-            note=" (of the wheels' friction-torque bound, for the feasible disturbance)")
+    controller = _check_named(sc, "controller", CONTROLLERS)
+    disturbance = _check_named(sc, "disturbance", DISTURBANCES)
+    if disturbance.check is not None:
+        disturbance.check(sc)
     for k in SENSOR_DEFAULTS:
         if "std" in k:
             _number(sc, f"sensors.{k}", 0.0, lo_open=False)
@@ -278,37 +280,33 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
         # a tiny period (or a huge speed, bounded below) divides into infinities
         _zero_or_at_least(timing.period, "trajectory.period", MIN_DT, " s")
         _zero_or_at_least(timing.speed, "trajectory.speed", MIN_POSITIVE, " m/s")
-    robot = robot_params(sc["robot"])  # its own bounds, with the robot's own wording
+    robot_params(sc["robot"])  # its own bounds, with the robot's own wording
     _check_magnitudes({k: v for k, v in sc.items() if k != "robot"}, "")
-    make_inertia(c["inertia"], params=robot)
+    # Last: the controller's own check may build what its table describes (the cascade's IN
+    # table), which its numbers must be sound for.
+    if controller.check is not None:
+        controller.check(sc)
     return sc
 
 
-def _check_afc_loop(sc: dict[str, Any]) -> None:
-    """The AFC loop's options, and what the algebraic loop cannot take: it reads the plant's
-    acceleration response at the instant, not the sensors, so their noise and bias would not
-    enter it (refused rather than silently left out)."""
-    from wmr_mj.controllers.tracking import AFC_LOOPS, AFC_PREDICTS
-
-    c = sc["controller"]
-    _choice(c["afc_loop"], "controller.afc_loop", AFC_LOOPS)
-    _choice(c["afc_predict"], "controller.afc_predict", AFC_PREDICTS)
-    if c["afc_loop"] != "algebraic" or c["name"] == "pd":
-        return
-    # As TrackingController refuses them, here too: a sweep refuses before any run.
-    if c["accel_filter_hz"]:
-        raise InputError("controller.accel_filter_hz", c["accel_filter_hz"],
-                         "0 with controller.afc_loop = 'algebraic' (a filter has no direct "
-                         "feedthrough: it would break the algebraic loop)")
-    if c["afc_predict"] != "none":
-        raise InputError("controller.afc_predict", c["afc_predict"],
-                         "'none' with controller.afc_loop = 'algebraic' (its estimate is of the "
-                         "same instant: there is nothing to predict)")
-    for k in SENSOR_DEFAULTS:
-        v = sc["sensors"][k]
-        if v != 0:
-            raise InputError(f"sensors.{k}", v, "0 with controller.afc_loop = 'algebraic' (it "
-                             "reads the plant's acceleration response, not the sensors)")
+def _check_named(sc: dict[str, Any], key: str, registry: Registry) -> Entry:
+    """The table `key` names a registered entry and sets only its options (all the required
+    ones). Returns the entry (whose own check runs last)."""
+    table = sc[key]
+    if not isinstance(table, dict):
+        raise InputError(key, table, "a table")
+    entry = registry.get(table.get("name"), f"{key}.name")
+    if not entry.open:
+        allowed = ["name", *entry.options]
+        for k, v in table.items():
+            if k not in allowed:
+                near = difflib.get_close_matches(k, allowed, n=1)
+                hint = f" (did you mean {near[0]!r}?)" if near else ""
+                raise InputError(f"{key}.{k}", v, f"a key among {sorted(allowed)}{hint}")
+    for k in entry.required:
+        if k not in table:
+            raise InputError(f"{key}.{k}", None, f"a value (required by {entry.name})")
+    return entry
 
 
 def to_toml(sc: dict[str, Any]) -> str:

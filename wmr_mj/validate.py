@@ -160,20 +160,21 @@ def run_validation(params: RobotParams, profile: str, duration: float | None = N
     dist = dev = hdev = 0.0
     px, py = an.obs.x, an.obs.y
     non_finite_at = None
-    for k in range(n):
-        tr, tl = torque(k * dt)
-        mj.step(tr, tl, 0.0, 0.0)
-        an.step(tr, tl, 0.0, 0.0)
-        a, b = mj.obs, an.obs
-        d, h = math.hypot(a.x - b.x, a.y - b.y), abs(a.phi - b.phi)
-        if not (math.isfinite(d) and math.isfinite(h)):
-            # max() would drop a NaN and report the deviation before it as the result
-            non_finite_at = (k + 1) * dt
-            break
-        dev = max(dev, d)
-        hdev = max(hdev, h)
-        dist += math.hypot(b.x - px, b.y - py)
-        px, py = b.x, b.y
+    with mj.stepping():  # MuJoCo's warnings kept for its health check
+        for k in range(n):
+            tr, tl = torque(k * dt)
+            mj.step(tr, tl, 0.0, 0.0)
+            an.step(tr, tl, 0.0, 0.0)
+            a, b = mj.obs, an.obs
+            d, h = math.hypot(a.x - b.x, a.y - b.y), abs(a.phi - b.phi)
+            if not (math.isfinite(d) and math.isfinite(h)):
+                # max() would drop a NaN and report the deviation before it as the result
+                non_finite_at = (k + 1) * dt
+                break
+            dev = max(dev, d)
+            hdev = max(hdev, h)
+            dist += math.hypot(b.x - px, b.y - py)
+            px, py = b.x, b.y
     states = {}
     for plant in plants:
         o, p = plant.obs, params

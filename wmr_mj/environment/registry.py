@@ -17,7 +17,6 @@ from wmr_mj.environment.roundabout import Box, Cylinder, Roundabout
 from wmr_mj.errors import InputError
 from wmr_mj.planning.laser_simulator import Plan, PlannerConfig, plan
 from wmr_mj.trajectories.base import PAPER_ROUTE, Timing
-from wmr_mj.trajectories.registry import register
 from wmr_mj.trajectories.spline import WaypointSpline
 
 ENVIRONMENT_NAMES = ("auto", "none", "roundabout")
@@ -101,5 +100,6 @@ def plan_to_dict(p: Plan) -> dict[str, Any]:
                                                         "min_clearance")}
 
 
-# A route is driven at the paper run's mean speed, not in a fixed time.
-register("roundabout", roundabout_reference, PAPER_ROUTE)
+# A route is driven at the paper run's mean speed, not in a fixed time (the name is registered
+# in wmr_mj/registry.py).
+roundabout_reference.default_timing = PAPER_ROUTE  # type: ignore[attr-defined]

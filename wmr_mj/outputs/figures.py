@@ -27,10 +27,10 @@ from matplotlib.figure import Figure
 
 from wmr_mj.outputs.files import atomic_path
 from wmr_mj.outputs.recording import controller_color, extent, valid_length
+from wmr_mj.registry import CONTROLLERS
 
 Run = tuple[Mapping[str, Any], Mapping[str, np.ndarray]]
 
-CONTROLLER_ORDER = ("pd", "afc", "pd-afc")
 PLANT_ORDER = ("mujoco", "analytic")
 PLANT_TITLES = {"mujoco": "MuJoCo plant (contact physics)",
                 "analytic": "analytic plant (the paper's model)"}
@@ -47,9 +47,11 @@ def _rgb(controller: str) -> tuple[float, float, float]:
 
 
 def _sorted_runs(runs: Sequence[Run]) -> list[Run]:
+    order = CONTROLLERS.names()  # registration order: the built-ins first
+
     def key(run: Run) -> tuple[int, str]:
         c = str(run[0]["controller"])
-        return (CONTROLLER_ORDER.index(c) if c in CONTROLLER_ORDER else len(CONTROLLER_ORDER), c)
+        return (order.index(c) if c in order else len(order), c)
     return sorted(runs, key=key)
 
 

@@ -55,17 +55,13 @@ import numpy as np
 
 from wmr_mj.errors import OutputError
 from wmr_mj.outputs.files import atomic_write_bytes
+from wmr_mj.registry import CONTROLLERS
 
 TIMELINE = "sim_time"
 RECORDING_HZ = 50.0  # the default rate of a recording's temporal entities
 APPLICATION_ID = "wmr-mj"
 
-# Colours per controller (matplotlib's tab10, so that the figures and the replay agree).
-CONTROLLER_COLORS: dict[str, tuple[int, int, int]] = {
-    "pd": (214, 39, 40),
-    "afc": (31, 119, 180),
-    "pd-afc": (44, 160, 44),
-}
+# Colours of controllers registered without one (wmr_mj/registry.py gives the built-ins theirs).
 _FALLBACK_COLORS = [(148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127)]
 REFERENCE_COLOR = (90, 90, 90)
 OBSTACLE_COLOR = (160, 160, 170)
@@ -85,8 +81,9 @@ Obstacles = Sequence[Mapping[str, Any]]
 
 def controller_color(controller: str) -> tuple[int, int, int]:
     """The RGB colour of a controller, stable across figures and recordings."""
-    if controller in CONTROLLER_COLORS:
-        return CONTROLLER_COLORS[controller]
+    color = CONTROLLERS.meta(controller).get("color")
+    if color is not None:
+        return tuple(int(c) for c in color)  # type: ignore[return-value]
     return _FALLBACK_COLORS[sum(map(ord, controller)) % len(_FALLBACK_COLORS)]
 
 

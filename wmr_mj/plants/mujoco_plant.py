@@ -13,8 +13,9 @@ Every array used per step is looked up once here: named access costs microsecond
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from math import atan2, cos, sin
 
 import mujoco
@@ -41,7 +42,8 @@ PERTURBATION = 1.0  # N m
 RESPONSE_ATOL, RESPONSE_RTOL = 1e-6, 1e-9
 
 # MuJoCo prints its warnings and appends them to MUJOCO_LOG.TXT in the working directory. A run
-# reports them itself (status "diverged" with the reason), so they are kept here instead.
+# reports them itself (status "diverged" with the reason), so while a plant steps they are kept
+# here instead (`keeping_warnings`); the process's own handler is back in place after.
 _WARNINGS: list[str] = []
 
 
@@ -51,7 +53,16 @@ def _keep_warning(message: str) -> None:
     _WARNINGS.append(message)
 
 
-mujoco.set_mju_user_warning(_keep_warning)
+@contextlib.contextmanager
+def keeping_warnings() -> Iterator[None]:
+    """MuJoCo's warnings kept in _WARNINGS (for `health`) within the block, not printed or
+    logged to a file; whatever handler was installed before is restored after."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_keep_warning)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 class MujocoPlant:
@@ -105,8 +116,9 @@ class MujocoPlant:
         saved = m.geom_contype[env].copy(), m.geom_conaffinity[env].copy()
         m.geom_contype[env] = m.geom_conaffinity[env] = 0
         mujoco.mj_resetData(m, d)
-        for _ in range(int(round(_SETTLE_S / self.dt))):
-            mujoco.mj_step(m, d)
+        with keeping_warnings():
+            for _ in range(int(round(_SETTLE_S / self.dt))):
+                mujoco.mj_step(m, d)
         m.geom_contype[env], m.geom_conaffinity[env] = saved
         return d.qpos.copy()
 
@@ -141,7 +153,8 @@ class MujocoPlant:
         dv[self._roll_v] = math.hypot(vcx, vcy) / p.castor_radius
         d.ctrl[:] = 0.0
         d.qfrc_applied[:] = 0.0
-        mujoco.mj_forward(m, d)
+        with keeping_warnings():
+            mujoco.mj_forward(m, d)
         self._in_contact = False
         self._contact_events = 0
         self.contact_steps = 0
@@ -150,6 +163,12 @@ class MujocoPlant:
         self._observe()
         o.t = 0.0
         o.ar = o.al = o.tr = o.tl = 0.0
+
+    def stepping(self) -> contextlib.AbstractContextManager[None]:
+        """The block within which the plant is stepped (run_loop enters it): MuJoCo's warnings
+        are kept for `health` instead of printed and logged to MUJOCO_LOG.TXT. Stepping outside
+        it works; a warning then takes MuJoCo's (or the process's) own handler."""
+        return keeping_warnings()
 
     def step(self, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
         ctrl, qfrc = self._ctrl, self._qfrc
@@ -224,13 +243,14 @@ class MujocoPlant:
         d = mujoco.MjData(m)
         mujoco.mj_copyData(d, m, self.data)
         d.qfrc_applied[:] = 0.0
-        mujoco.mj_step1(m, d)
         a = []
-        for h in ((0.0, 0.0), (PERTURBATION, 0.0), (0.0, PERTURBATION)):
-            d.ctrl[self._ar] = self._ctrl[self._ar] + h[0]
-            d.ctrl[self._al] = self._ctrl[self._al] + h[1]
-            mujoco.mj_forwardSkip(m, d, STAGE_VEL, 1)
-            a += [float(d.qacc[self._vr]), float(d.qacc[self._vl])]
+        with keeping_warnings():
+            mujoco.mj_step1(m, d)
+            for h in ((0.0, 0.0), (PERTURBATION, 0.0), (0.0, PERTURBATION)):
+                d.ctrl[self._ar] = self._ctrl[self._ar] + h[0]
+                d.ctrl[self._al] = self._ctrl[self._al] + h[1]
+                mujoco.mj_forwardSkip(m, d, STAGE_VEL, 1)
+                a += [float(d.qacc[self._vr]), float(d.qacc[self._vl])]
         return linear_response(0.0, 0.0, *a, PERTURBATION, PERTURBATION)[:4]
 
     def step_responded(self, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
