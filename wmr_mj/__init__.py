@@ -12,8 +12,7 @@ from wmr_mj import _checkout
 # Before anything imports wmr_mj.controllers: in a source checkout it is the top-level folder.
 _checkout.install()
 
-__version__ = "0.1.0"
-
+from wmr_mj._version import __version__  # noqa: E402
 from wmr_mj.api import Run, load, simulate  # noqa: E402
 from wmr_mj.registry import (  # noqa: E402
     register_controller,

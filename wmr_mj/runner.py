@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from wmr_mj import __version__
+from wmr_mj._version import __version__
 from wmr_mj.build import RunParts, build
 from wmr_mj.divergence import (
     before_divergence,
