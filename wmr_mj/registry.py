@@ -224,9 +224,7 @@ class Registry:
         if self._discovered:
             return
         self._discovered = True
-        from importlib.metadata import entry_points
-
-        for ep in entry_points(group=self.group):
+        for ep in _entry_points(self.group):
             known = self._entries.get(ep.name)
             origin = f"entry point {ep.name} = {ep.value!r} ({self.group})"
             if known is None:
@@ -278,6 +276,19 @@ class Registry:
         return [(n, {"factory": e._target, "tags": tuple(e._tags), "defaults": e._defaults,
                      "check": e._check, **e.meta})
                 for n, e in self._entries.items() if e.origin == IN_PROCESS]
+
+
+_ENTRY_POINTS: list[Any] = []
+
+
+def _entry_points(group: str) -> list[Any]:
+    """The entry points of `group` among the installed distributions, read once for every
+    group (each read scans every distribution's metadata)."""
+    if not _ENTRY_POINTS:
+        from importlib.metadata import entry_points
+
+        _ENTRY_POINTS.append(entry_points())
+    return list(_ENTRY_POINTS[0].select(group=group))
 
 
 def _loaded_tags(entry: Entry) -> frozenset[str]:
