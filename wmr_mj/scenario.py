@@ -321,8 +321,10 @@ def label(sc: dict[str, Any]) -> str:
     # A reading other than the default is named too, so that two readings of one run never
     # share a folder: -algebraic, -model, -linear, -common, -differential.
     c, d = sc["controller"], sc["disturbance"]
-    extras = [v for v, default in ((c.get("afc_loop"), "sampled"),
-                                   (c.get("inertia", {}).get("kind"), "fuzzy"),
-                                   (c.get("afc_predict"), "none"), (d.get("mode"), "both"))
-              if v is not None and v != default]
+    # (A registered controller's table may hold other things under these keys, or none.)
+    inertia = c.get("inertia")
+    kind = inertia.get("kind") if isinstance(inertia, dict) else None
+    extras = [str(v) for v, default in ((c.get("afc_loop"), "sampled"), (kind, "fuzzy"),
+                                        (c.get("afc_predict"), "none"), (d.get("mode"), "both"))
+              if isinstance(v, str) and v != default]
     return "-".join([name, *extras])
