@@ -394,7 +394,7 @@ def test_an_interrupt_before_the_run_begins_leaves_nothing_of_the_earlier_run(tm
     assert (out / "metrics.json").exists() and (out / "timeseries.npz").exists()
     (out / "notes.txt").write_text("the user's")
 
-    def interrupted(sc):
+    def interrupted(sc, controller=None):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(runner, "build", interrupted)
