@@ -1,0 +1,197 @@
+"""The rival controllers (controllers/rivals/): sliding-mode control and a disturbance observer,
+written against the public controller contract only.
+
+Each tracks the circle without disturbance, beats PD under the feasible disturbance by a
+measured margin, on the analytic plant and on MuJoCo; the DOB's estimate follows the injected
+disturbance; neither imports a plant or sees the disturbance.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wmr_mj.build import build
+from wmr_mj.controllers.rivals import (
+    DisturbanceObserverController,
+    SlidingModeController,
+    dob,
+    smc,
+)
+from wmr_mj.errors import InputError
+from wmr_mj.loop import run_loop
+from wmr_mj.params import RobotParams
+from wmr_mj.runner import timeseries
+from wmr_mj.scenario import resolve
+
+ROOT = Path(__file__).resolve().parents[1]
+RIVALS = ROOT / "controllers" / "rivals"
+FACTORIES = {"smc": smc, "dob": dob}
+
+
+def _run(name: str, plant: str, disturbance: str, duration: float, **options):
+    """A run of the circle at its default speed under controller `name` (a rival built by its
+    factory, or a built-in); returns the full-rate timeseries and the loop's result."""
+    sc = resolve(None, {"plant": plant, "disturbance.name": disturbance, "duration": duration,
+                        "controller.name": "pd" if name == "pd" else "pd-afc"})
+    parts = build(sc)
+    if name in FACTORIES:
+        parts.controller = FACTORIES[name](params=parts.params, dt=parts.plant.dt, **options)
+    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, parts.n,
+                   max_error=float(sc["divergence"]["max_error"]))
+    assert res.status == "ok", res.reason
+    return timeseries(res, parts.ref), res
+
+
+def _rms_pos(ts) -> float:
+    e = ts["ref"][:, :2] - ts["p"]
+    return float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2)))
+
+
+@pytest.mark.parametrize("name", ["smc", "dob"])
+def test_tracks_the_circle_without_disturbance(name):
+    # On the analytic plant the nominal model is the plant: the error is round-off (measured
+    # 1e-11 m over 60 s); on MuJoCo the model's small mismatch (measured 1.5e-6 m, 3e-6 m).
+    ts, _ = _run(name, "analytic", "none", 5.0)
+    assert _rms_pos(ts) < 1e-8
+    ts, _ = _run(name, "mujoco", "none", 2.0)
+    assert _rms_pos(ts) < 1e-4
+
+
+@pytest.fixture(scope="module")
+def feasible_pd():
+    return {plant: _rms_pos(_run("pd", plant, "feasible", duration)[0])
+            for plant, duration in (("analytic", 10.0), ("mujoco", 3.0))}
+
+
+@pytest.mark.parametrize("name, analytic_margin, mujoco_margin", [
+    # measured: PD 27.6 mm over 10 s analytic and 9.7 mm over 3 s MuJoCo; SMC 1.6 mm and
+    # 1.6 mm; DOB 0.19 mm and 0.23 mm
+    ("smc", 10.0, 4.0),
+    ("dob", 100.0, 25.0),
+])
+def test_beats_pd_under_the_feasible_disturbance(name, analytic_margin, mujoco_margin,
+                                                 feasible_pd):
+    ts, _ = _run(name, "analytic", "feasible", 10.0)
+    assert _rms_pos(ts) * analytic_margin < feasible_pd["analytic"]
+    ts, _ = _run(name, "mujoco", "feasible", 3.0)
+    assert _rms_pos(ts) * mujoco_margin < feasible_pd["mujoco"]
+
+
+def test_the_smc_error_is_what_its_boundary_layer_predicts():
+    # Inside the layer |e| ~ |d| / (lam omega_s) along P's heading, d the P acceleration of the
+    # disturbance's common mode: (6/sqrt 2 N m) / torque_long. Twice the bandwidths, a quarter
+    # of the error (the run stays inside the layer: the law is linear there).
+    base = _rms_pos(_run("smc", "analytic", "feasible", 6.3)[0])
+    fast = _rms_pos(_run("smc", "analytic", "feasible", 6.3, lam=20.0, omega_s=200.0)[0])
+    c = SlidingModeController(RobotParams(), 0.001)
+    d_long = 6.0 / math.sqrt(2.0) / (c.k / c.constants[8])  # torque_long = k / K_long
+    assert base == pytest.approx(d_long / (10.0 * 100.0) / math.sqrt(2.0), rel=0.05)
+    assert fast == pytest.approx(base / 4.0, rel=0.05)
+
+
+def test_the_dob_estimate_converges_to_the_injected_disturbance():
+    ts, _ = _run("dob", "analytic", "feasible", 10.0)
+    amplitude = float(np.abs(ts["disturbance"]).max())
+    assert amplitude == pytest.approx(6.0, rel=0.05)
+    late = ts["t"] > 0.1  # ten time constants of the Q-filter
+    err = ts["estimate"][late] - ts["disturbance"][late]
+    err = err[np.isfinite(err).all(axis=1)]
+    # The filter's lag, omega (1/omega_q + dt) of the amplitude: 0.047 N m RMS per wheel.
+    assert float(np.sqrt(np.mean(err**2))) < 0.1 < amplitude / 50
+    # The SMC estimates nothing: NaN, logged as absent.
+    ts, _ = _run("smc", "analytic", "feasible", 0.1)
+    assert np.isnan(ts["estimate"]).all()
+
+
+def _imports(path: Path) -> tuple[set[str], set[str]]:
+    """(modules imported at run time, modules imported under TYPE_CHECKING only)."""
+    tree = ast.parse(path.read_text())
+    typing_only: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.ImportFrom):
+                    typing_only.add(sub.module)
+    every: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            every.add(node.module)
+        elif isinstance(node, ast.Import):
+            every.update(a.name for a in node.names)
+    return every - typing_only, typing_only
+
+
+def test_the_rivals_use_only_the_public_contract():
+    # What a user's package may import: the standard library's arithmetic and typing, and the
+    # project's robot parameters and error type. The observation type only for annotations.
+    allowed = {"__future__", "math", "collections.abc", "dataclasses", "typing",
+               "wmr_mj.params", "wmr_mj.errors", "wmr_mj.controllers.rivals.dob",
+               "wmr_mj.controllers.rivals.smc", "wmr_mj.controllers.rivals.wheelspace"}
+    files = sorted(RIVALS.glob("*.py"))
+    assert {f.name for f in files} == {"__init__.py", "dob.py", "smc.py", "wheelspace.py"}
+    for f in files:
+        runtime, typing_only = _imports(f)
+        assert runtime <= allowed, (f.name, runtime - allowed)
+        assert typing_only <= {"wmr_mj.plants.base"}, (f.name, typing_only)
+        # No reach into another object's private state.
+        text = f.read_text()
+        for attr in ast.walk(ast.parse(text)):
+            if isinstance(attr, ast.Attribute) and attr.attr.startswith("_"):
+                assert getattr(attr.value, "id", None) == "self", (f.name, attr.attr)
+
+
+PROBE = """
+import json, sys
+from wmr_mj.controllers.rivals import dob, smc
+from wmr_mj.params import RobotParams
+
+
+class Obs:  # what a plant fills: the sensors only
+    t = 0.0; x = -0.5; y = -5.0; phi = 0.0; px = 0.0; py = -5.0
+    wr = wl = 0.87; ar = al = 0.0; tr = tl = 0.0
+
+
+out = {}
+for make in (smc, dob):
+    c = make(params=RobotParams(), dt=0.001)
+    c.reset()
+    out[c.name] = c.step(Obs(), [0.0, -5.0, 0.087, 0.0, 0.0, 0.0015, 0.0, 0.017])
+print(json.dumps({"torques": out, "modules": sorted(sys.modules)}))
+"""
+
+
+def test_the_rivals_never_import_a_plant_or_the_disturbance():
+    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
+                       timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert all(math.isfinite(t) for pair in doc["torques"].values() for t in pair)
+    loaded = set(doc["modules"])
+    for forbidden in ("mujoco", "numpy", "wmr_mj.plants", "wmr_mj.plants.analytic",
+                      "wmr_mj.plants.mujoco_plant", "wmr_mj.disturbances", "wmr_mj.loop",
+                      "wmr_mj.build", "wmr_mj.controllers.tracking"):
+        assert forbidden not in loaded, forbidden
+
+
+@pytest.mark.parametrize("make, key, value", [
+    (smc, "lam", 0.0), (smc, "k", -1.0), (smc, "omega_s", math.inf), (smc, "omega_s", 1500.0),
+    (dob, "omega_n", 0.0), (dob, "zeta", "1"), (dob, "omega_q", math.nan),
+])
+def test_bad_gains_are_refused_naming_the_key(make, key, value):
+    with pytest.raises(InputError) as e:
+        make(params=RobotParams(), dt=0.001, **{key: value})
+    assert e.value.field == f"controller.{key}"
+
+
+def test_a_robot_without_lever_arm_is_refused():
+    with pytest.raises(InputError) as e:
+        DisturbanceObserverController(RobotParams(d=0.0), 0.001)
+    assert e.value.field == "robot.d"
