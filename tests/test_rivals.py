@@ -66,23 +66,24 @@ def test_tracks_the_circle_without_disturbance(name):
 
 
 @pytest.fixture(scope="module")
-def feasible_pd():
-    return {plant: _rms_pos(_run("pd", plant, "feasible", duration)[0])
+def feasible_baseline():
+    """RMS position error of PD and PD-AFC under the feasible disturbance, per plant."""
+    return {(name, plant): _rms_pos(_run(name, plant, "feasible", duration)[0])
+            for name in ("pd", "pd-afc")
             for plant, duration in (("analytic", 10.0), ("mujoco", 3.0))}
 
 
-@pytest.mark.parametrize("name, analytic_margin, mujoco_margin", [
-    # measured: PD 27.6 mm over 10 s analytic and 9.7 mm over 3 s MuJoCo; SMC 1.6 mm and
-    # 1.6 mm; DOB 0.19 mm and 0.23 mm
-    ("smc", 10.0, 4.0),
-    ("dob", 100.0, 25.0),
+@pytest.mark.parametrize("name, margins", [
+    # measured, analytic 10 s and MuJoCo 3 s: PD 1.93 m and 1.64 m, PD-AFC 27.6 mm and 9.7 mm,
+    # SMC 1.6 mm and 1.6 mm, DOB 0.19 mm and 0.23 mm
+    ("smc", {"pd": (300.0, 300.0), "pd-afc": (10.0, 4.0)}),
+    ("dob", {"pd": (3000.0, 3000.0), "pd-afc": (100.0, 25.0)}),
 ])
-def test_beats_pd_under_the_feasible_disturbance(name, analytic_margin, mujoco_margin,
-                                                 feasible_pd):
-    ts, _ = _run(name, "analytic", "feasible", 10.0)
-    assert _rms_pos(ts) * analytic_margin < feasible_pd["analytic"]
-    ts, _ = _run(name, "mujoco", "feasible", 3.0)
-    assert _rms_pos(ts) * mujoco_margin < feasible_pd["mujoco"]
+def test_beats_pd_and_pd_afc_under_the_feasible_disturbance(name, margins, feasible_baseline):
+    for i, (plant, duration) in enumerate((("analytic", 10.0), ("mujoco", 3.0))):
+        rms = _rms_pos(_run(name, plant, "feasible", duration)[0])
+        for rival, margin in margins.items():
+            assert rms * margin[i] < feasible_baseline[rival, plant], (plant, rival)
 
 
 def test_the_smc_error_is_what_its_boundary_layer_predicts():
