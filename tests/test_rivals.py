@@ -135,9 +135,11 @@ def test_the_rivals_use_only_the_public_contract():
     # project's robot parameters and error type. The observation type only for annotations.
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "typing",
                "wmr_mj.params", "wmr_mj.errors", "wmr_mj.controllers.rivals.dob",
-               "wmr_mj.controllers.rivals.smc", "wmr_mj.controllers.rivals.wheelspace"}
+               "wmr_mj.controllers.rivals.options", "wmr_mj.controllers.rivals.smc",
+               "wmr_mj.controllers.rivals.wheelspace"}
     files = sorted(RIVALS.glob("*.py"))
-    assert {f.name for f in files} == {"__init__.py", "dob.py", "smc.py", "wheelspace.py"}
+    assert {f.name for f in files} == {"__init__.py", "dob.py", "options.py", "smc.py",
+                                       "wheelspace.py"}
     for f in files:
         runtime, typing_only = _imports(f)
         assert runtime <= allowed, (f.name, runtime - allowed)
@@ -190,6 +192,23 @@ def test_bad_gains_are_refused_naming_the_key(make, key, value):
     with pytest.raises(InputError) as e:
         make(params=RobotParams(), dt=0.001, **{key: value})
     assert e.value.field == f"controller.{key}"
+
+
+@pytest.mark.parametrize("make, key, value", [
+    (smc, "omega_s", 1500.0), (dob, "zeta", -1.0), (smc, "lam", True), (dob, "omega_q", 0),
+])
+def test_bad_gains_are_refused_when_the_scenario_is_resolved(make, key, value):
+    # The factory's check, which the registry calls as a scenario is resolved (before any run of
+    # a sweep): it builds the controller for the scenario's robot and step.
+    def scenario(dt):
+        return {"robot": {}, "dt": dt, "controller": {"name": make.__name__, key: value}}
+
+    with pytest.raises(InputError) as e:
+        make.check(scenario(0.001))
+    assert e.value.field == f"controller.{key}"
+    if key == "omega_s":
+        make.check(scenario(0.0001))  # 1500 rad/s is within the layer's bound at 0.1 ms
+    make.check({"robot": {}, "dt": 0.001, "controller": {"name": make.__name__}})
 
 
 def test_a_robot_without_lever_arm_is_refused():

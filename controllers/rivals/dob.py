@@ -40,10 +40,9 @@ from collections.abc import Sequence
 from math import cos, sin
 from typing import TYPE_CHECKING
 
+from wmr_mj.controllers.rivals.options import check_gain, check_step, checked_on_resolve
 from wmr_mj.controllers.rivals.wheelspace import (
     body_speeds,
-    check_gain,
-    check_step,
     inverse_dynamics,
     wheel_space,
 )
@@ -121,6 +120,7 @@ def dob_step(g: tuple[float, ...], st: list[float], phi: float, wr: float, wl: f
     return tau_r - st[1], tau_l - st[2]
 
 
+@checked_on_resolve
 def dob(*, params: RobotParams, dt: float, omega_n: float = 10.0, zeta: float = 1.0,
         omega_q: float = 100.0) -> DisturbanceObserverController:
     """The `dob` controller: the factory the registry calls with the robot's parameters, the

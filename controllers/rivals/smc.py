@@ -45,10 +45,9 @@ from collections.abc import Sequence
 from math import cos, sin
 from typing import TYPE_CHECKING
 
+from wmr_mj.controllers.rivals.options import check_gain, check_step, checked_on_resolve
 from wmr_mj.controllers.rivals.wheelspace import (
     body_speeds,
-    check_gain,
-    check_step,
     inverse_dynamics,
     wheel_space,
 )
@@ -118,6 +117,7 @@ def smc_step(g: tuple[float, ...], phi: float, wr: float, wl: float, px: float, 
     return inverse_dynamics(g, c, s, v, w, wr, wl, ux, uy)
 
 
+@checked_on_resolve
 def smc(*, params: RobotParams, dt: float, lam: float = 10.0, k: float = 6.0,
         omega_s: float = 100.0) -> SlidingModeController:
     """The `smc` controller: the factory the registry calls with the robot's parameters, the

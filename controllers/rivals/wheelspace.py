@@ -14,10 +14,9 @@ Plain scalar arithmetic on floats: the step of a controller runs 360,000 times a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from wmr_mj.errors import MAX_MAGNITUDE, InputError
+from wmr_mj.errors import InputError
 from wmr_mj.params import ReducedModel, RobotParams
 
 
@@ -81,19 +80,3 @@ def inverse_dynamics(g: tuple[float, ...], c: float, s: float, v: float, w: floa
     return (m11 * acc_r + m12 * acc_l + kc * w * wl,
             m12 * acc_r + m11 * acc_l - kc * w * wr)
 
-
-def check_gain(key: str, value: object, unit: str) -> float:
-    """`controller.<key>` as a float > 0, or an InputError naming it."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-            math.isfinite(value) and 0 < value <= MAX_MAGNITUDE):
-        raise InputError(f"controller.{key}", value,
-                         f"a number > 0 and <= {MAX_MAGNITUDE:g} ({unit})")
-    return float(value)
-
-
-def check_step(dt: object) -> float:
-    """The control step `dt` as a float > 0, s, or an InputError."""
-    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (
-            math.isfinite(dt) and dt > 0):
-        raise InputError("dt", dt, "a number of seconds > 0")
-    return float(dt)
