@@ -36,9 +36,11 @@ RIVALS = ROOT / "controllers" / "rivals"
 FACTORIES = {"smc": smc, "dob": dob}
 
 
-def _run(name: str, plant: str, disturbance: str, duration: float, **options):
+def _run(name: str, plant: str, disturbance: str, duration: float, ok: bool = True,
+         **options):
     """A run of the circle at its default speed under controller `name` (a rival built by its
-    factory, or a built-in); returns the full-rate timeseries and the loop's result."""
+    factory, or a built-in); returns the full-rate timeseries and the run's status (asserted
+    "ok" unless `ok` is False)."""
     sc = resolve(None, {"plant": plant, "disturbance.name": disturbance, "duration": duration,
                         "controller.name": "pd" if name == "pd" else "pd-afc"})
     parts = build(sc)
@@ -46,8 +48,8 @@ def _run(name: str, plant: str, disturbance: str, duration: float, **options):
         parts.controller = FACTORIES[name](params=parts.params, dt=parts.plant.dt, **options)
     res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, parts.n,
                    max_error=float(sc["divergence"]["max_error"]))
-    assert res.status == "ok", res.reason
-    return timeseries(res, parts.ref), res
+    assert res.status == "ok" or not ok, res.reason
+    return timeseries(res, parts.ref), res.status
 
 
 def _rms_pos(ts) -> float:
@@ -68,22 +70,22 @@ def test_tracks_the_circle_without_disturbance(name):
 @pytest.fixture(scope="module")
 def feasible_baseline():
     """RMS position error of PD and PD-AFC under the feasible disturbance, per plant."""
-    return {(name, plant): _rms_pos(_run(name, plant, "feasible", duration)[0])
+    return {(name, plant): _rms_pos(_run(name, plant, "feasible", 10.0)[0])
             for name in ("pd", "pd-afc")
-            for plant, duration in (("analytic", 10.0), ("mujoco", 3.0))}
+            for plant in ("analytic", "mujoco")}
 
 
 @pytest.mark.parametrize("name, margins", [
-    # measured, analytic 10 s and MuJoCo 3 s: PD 1.93 m and 1.64 m, PD-AFC 27.6 mm and 9.7 mm,
-    # SMC 1.6 mm and 1.6 mm, DOB 0.19 mm and 0.23 mm
-    ("smc", {"pd": (300.0, 300.0), "pd-afc": (10.0, 4.0)}),
-    ("dob", {"pd": (3000.0, 3000.0), "pd-afc": (100.0, 25.0)}),
+    # measured over 10 s, analytic and MuJoCo: PD 1.93 m and 1.87 m, PD-AFC 27.6 mm and
+    # 27.2 mm, SMC 3.2 mm on both, DOB 0.37 mm on both
+    ("smc", {"pd": 300.0, "pd-afc": 5.0}),
+    ("dob", {"pd": 2000.0, "pd-afc": 40.0}),
 ])
 def test_beats_pd_and_pd_afc_under_the_feasible_disturbance(name, margins, feasible_baseline):
-    for i, (plant, duration) in enumerate((("analytic", 10.0), ("mujoco", 3.0))):
-        rms = _rms_pos(_run(name, plant, "feasible", duration)[0])
+    for plant in ("analytic", "mujoco"):
+        rms = _rms_pos(_run(name, plant, "feasible", 10.0)[0])
         for rival, margin in margins.items():
-            assert rms * margin[i] < feasible_baseline[rival, plant], (plant, rival)
+            assert rms * margin < feasible_baseline[rival, plant], (plant, rival)
 
 
 def test_the_smc_error_is_what_its_boundary_layer_predicts():
@@ -91,10 +93,10 @@ def test_the_smc_error_is_what_its_boundary_layer_predicts():
     # disturbance's common mode: (6/sqrt 2 N m) / torque_long. Twice the bandwidths, a quarter
     # of the error (the run stays inside the layer: the law is linear there).
     base = _rms_pos(_run("smc", "analytic", "feasible", 6.3)[0])
-    fast = _rms_pos(_run("smc", "analytic", "feasible", 6.3, lam=20.0, omega_s=200.0)[0])
+    fast = _rms_pos(_run("smc", "analytic", "feasible", 6.3, lam=20.0, omega_s=100.0)[0])
     c = SlidingModeController(RobotParams(), 0.001)
     d_long = 6.0 / math.sqrt(2.0) / (c.k / c.constants[8])  # torque_long = k / K_long
-    assert base == pytest.approx(d_long / (10.0 * 100.0) / math.sqrt(2.0), rel=0.05)
+    assert base == pytest.approx(d_long / (10.0 * 50.0) / math.sqrt(2.0), rel=0.05)
     assert fast == pytest.approx(base / 4.0, rel=0.05)
 
 
@@ -102,14 +104,41 @@ def test_the_dob_estimate_converges_to_the_injected_disturbance():
     ts, _ = _run("dob", "analytic", "feasible", 10.0)
     amplitude = float(np.abs(ts["disturbance"]).max())
     assert amplitude == pytest.approx(6.0, rel=0.05)
-    late = ts["t"] > 0.1  # ten time constants of the Q-filter
+    late = ts["t"] > 0.2  # ten time constants of the Q-filter
     err = ts["estimate"][late] - ts["disturbance"][late]
     err = err[np.isfinite(err).all(axis=1)]
-    # The filter's lag, omega (1/omega_q + dt) of the amplitude: 0.047 N m RMS per wheel.
-    assert float(np.sqrt(np.mean(err**2))) < 0.1 < amplitude / 50
+    # The filter's lag, omega (1/omega_q + dt) of the amplitude: 0.09 N m RMS per wheel.
+    assert float(np.sqrt(np.mean(err**2))) < 0.15 < amplitude / 30
     # The SMC estimates nothing: NaN, logged as absent.
     ts, _ = _run("smc", "analytic", "feasible", 0.1)
     assert np.isnan(ts["estimate"]).all()
+
+
+def test_contact_physics_bounds_the_inner_bandwidths():
+    # Within a step MuJoCo's wheels answer a differential torque about 12 times more than the
+    # nominal M̄ says (its soft contact lets them turn against the floor): the turning mode's
+    # loop gain is that much higher than designed, which is why omega_s and omega_q are 50 rad/s
+    # (docs/api.md). Measured: the DOB diverges from omega_q near 130 rad/s, the SMC's layer
+    # chatters (its torque bounded by k) from omega_s near 130 rad/s; neither on the analytic
+    # plant.
+    from wmr_mj.params import ReducedModel
+
+    parts = build(resolve(None, {"plant": "mujoco", "duration": 0.01}))
+    a = np.array(parts.plant.response_matrix()).reshape(2, 2)
+    gains = sorted(np.linalg.eigvals(np.array(ReducedModel(parts.params).M) @ a).real)
+    assert gains[0] == pytest.approx(1.0, abs=0.05) and 8.0 < gains[1] < 16.0
+
+    ts, status = _run("dob", "mujoco", "feasible", 1.0, ok=False, omega_q=150.0)
+    assert status == "diverged" and not np.isfinite(ts["p"][500:]).any()
+    _run("dob", "mujoco", "feasible", 1.0)  # the default: ok
+    _run("dob", "analytic", "feasible", 1.0, omega_q=150.0)
+
+    def effort(plant, omega_s):
+        tau = _run("smc", plant, "feasible", 1.0, omega_s=omega_s)[0]["torque"]
+        return float(np.sqrt(np.mean(tau**2)))
+
+    assert effort("mujoco", 50.0) == pytest.approx(effort("analytic", 50.0), rel=0.01)
+    assert effort("mujoco", 150.0) > 1.2 * effort("analytic", 150.0)
 
 
 def _imports(path: Path) -> tuple[set[str], set[str]]:

@@ -17,20 +17,24 @@ measured acceleration by a scalar IN per wheel, the DOB uses the whole nominal M
 turning eigen-inertia (225 kg m² for the paper robot) is 600 times any IN in 0.12-0.36 kg m²,
 which is why the AFC's turning loop is slow and the DOB's is not. Per mode of M̄ with plant
 inertia M, the estimate's recursion has the factor 1 - α M̄/M: the Q-filter keeps it
-convergent for any M̄/M below 2/α (21 at the defaults), a margin for contact physics.
+convergent for any M̄/M below 2/α (41 at the defaults), and monotone below 1/α.
 
 Gains (docs/api.md, "Writing a controller: two worked examples"):
 
-- ω_q = 100 rad/s: α = 0.095 at dt = 1 ms, ten control steps per time constant, so the filter
-  averages the sampled acceleration's step-to-step scatter on contact physics while following
-  the 1 rad/s disturbance: the estimate lags it by about ω (1/ω_q + dt) = 1.1 %, 0.05 N m of
-  the feasible disturbance's 4.2 N m per mode.
-- ω_n = 10 rad/s, ζ = 1 (k_p = ω_n², k_d = 2 ζ ω_n): the outer loop a decade below ω_q, so it
-  sees the plant the observer makes (the nominal model), and a decade above the disturbance.
-  The residual 0.05 N m is 0.025 m/s² along P's heading: an error of about 0.25 mm.
+- ω_q = 50 rad/s: α = 0.049 at dt = 1 ms. On contact physics the turning mode answers a torque
+  within a step about 12 times more than M̄ says (the MuJoCo plant's soft contact lets the
+  wheels turn against the floor; docs/api.md): the recursion's factor there is 1 - 12 α = 0.41,
+  monotone (the DOB diverges there from ω_q near 130 rad/s). The filter also averages the
+  sampled acceleration's step-to-step scatter, and follows the 1 rad/s disturbance with a lag of
+  about ω (1/ω_q + dt) = 2.1 %: 0.09 N m of the feasible disturbance's 4.2 N m per mode.
+- ω_n = 10 rad/s, ζ = 1 (k_p = ω_n², k_d = 2 ζ ω_n): the outer loop five times below ω_q, so
+  it sees the plant the observer makes (the nominal model), and ten times above the
+  disturbance. The residual 0.09 N m is 0.047 m/s² along P's heading: an error of about
+  0.5 mm.
 
-Under the paper's 10 kN m the same 1.1 % residual is about 80 N m, an error of decimetres;
-ω_q = 1000 rad/s (α = 0.63) and ω_n = 30 rad/s shrink it to the step's own delay.
+Under the paper's 10 kN m the same 2.1 % residual is about 150 N m, an error of decimetres;
+on the analytic plant (MuJoCo's floor cannot carry it anyway) ω_q = 1000 rad/s (α = 0.63) and
+ω_n = 30 rad/s shrink it to the step's own delay.
 """
 
 from __future__ import annotations
@@ -61,7 +65,7 @@ class DisturbanceObserverController:
     estimate_lag = 1
 
     def __init__(self, params: RobotParams, dt: float, *, omega_n: float = 10.0,
-                 zeta: float = 1.0, omega_q: float = 100.0, name: str = "dob") -> None:
+                 zeta: float = 1.0, omega_q: float = 50.0, name: str = "dob") -> None:
         self.name = name
         self.dt = check_step(dt)
         self.omega_n = check_gain("omega_n", omega_n, "rad/s: the outer PD's natural frequency")
@@ -122,7 +126,7 @@ def dob_step(g: tuple[float, ...], st: list[float], phi: float, wr: float, wl: f
 
 @checked_on_resolve
 def dob(*, params: RobotParams, dt: float, omega_n: float = 10.0, zeta: float = 1.0,
-        omega_q: float = 100.0) -> DisturbanceObserverController:
+        omega_q: float = 50.0) -> DisturbanceObserverController:
     """The `dob` controller: the factory the registry calls with the robot's parameters, the
     control step and the `[controller]` keys other than `name` (omega_n, zeta, omega_q)."""
     return DisturbanceObserverController(params, dt, omega_n=omega_n, zeta=zeta,

@@ -25,16 +25,18 @@ Gains (docs/api.md, "Writing a controller: two worked examples"):
   floor). It covers every disturbance of at most 6 N m per wheel; the sinusoids' modes are
   6/√2 = 4.2 N m, so their margin is 40 %. Both directions saturated ask 2k = 12 N m of a
   wheel, what the floor passes: a larger k buys nothing on contact physics.
-- ω_s = 100 rad/s: the layer's bandwidth, ω_s dt = 0.1 at dt = 1 ms: ten control steps per time
-  constant. The sampled layer loop, s_k+1 = (1 - ω_s dt) s_k, is monotone below ω_s dt = 1
-  (refused beyond it: chattering is what the layer is there to prevent) and the torque held over
-  the step costs a phase of ω_s dt / 2, 3°.
-- λ = 10 1/s: a decade below ω_s, so the surface's dynamics and the layer's stay apart; 100
+- ω_s = 50 rad/s: the layer's bandwidth. On the nominal model the sampled layer loop,
+  s_k+1 = (1 - ω_s dt) s_k, is monotone up to ω_s dt = 1 (refused beyond it: chattering is what
+  the layer is there to prevent). On contact physics the turning mode answers a torque within a
+  step G times more than M̄ says (G about 12 on the MuJoCo plant, whose soft contact lets the
+  wheels turn against the floor; docs/api.md), so its loop gain is G ω_s dt, and the layer
+  chatters from ω_s near 2 / (G dt). 50 rad/s keeps G ω_s dt = 0.6: monotone there too.
+- λ = 10 1/s: five times below ω_s, so the surface's dynamics and the layer's stay apart, and ten
   times the disturbance's 1 rad/s. Under the feasible disturbance the along-heading error is
-  then about 4.2 / 1.88 / (λ ω_s) = 2 mm in amplitude.
+  then about 4.2 / 1.88 / (λ ω_s) = 4.5 mm in amplitude.
 
 The paper's 10 kN m needs k >= 10^4 N m (only the analytic plant can apply 2 10^4 N m), and
-with these bandwidths leaves an error of metres (7071 / 1.88 / 1000 m): rejecting it takes
+with these bandwidths leaves an error of metres (7071 / 1.88 / 500 m): rejecting it takes
 λ ω_s near its limit at this dt (ω_s = 500, λ = 50).
 """
 
@@ -65,7 +67,7 @@ class SlidingModeController:
     estimate_r = estimate_l = inertia_r = inertia_l = math.nan
 
     def __init__(self, params: RobotParams, dt: float, *, lam: float = 10.0, k: float = 6.0,
-                 omega_s: float = 100.0, name: str = "smc") -> None:
+                 omega_s: float = 50.0, name: str = "smc") -> None:
         self.name = name
         self.dt = check_step(dt)
         self.lam = check_gain("lam", lam, "1/s: the sliding surface's slope")
@@ -119,7 +121,7 @@ def smc_step(g: tuple[float, ...], phi: float, wr: float, wl: float, px: float, 
 
 @checked_on_resolve
 def smc(*, params: RobotParams, dt: float, lam: float = 10.0, k: float = 6.0,
-        omega_s: float = 100.0) -> SlidingModeController:
+        omega_s: float = 50.0) -> SlidingModeController:
     """The `smc` controller: the factory the registry calls with the robot's parameters, the
     control step and the `[controller]` keys other than `name` (lam, k, omega_s)."""
     return SlidingModeController(params, dt, lam=lam, k=k, omega_s=omega_s)
