@@ -9,16 +9,19 @@ disturbance; neither imports a plant or sees the disturbance.
 from __future__ import annotations
 
 import ast
+import importlib
 import json
 import math
+import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from wmr_mj.build import build
+import wmr_mj
 from wmr_mj.controllers.rivals import (
     DisturbanceObserverController,
     SlidingModeController,
@@ -26,10 +29,7 @@ from wmr_mj.controllers.rivals import (
     smc,
 )
 from wmr_mj.errors import InputError
-from wmr_mj.loop import run_loop
 from wmr_mj.params import RobotParams
-from wmr_mj.runner import timeseries
-from wmr_mj.scenario import resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 RIVALS = ROOT / "controllers" / "rivals"
@@ -38,18 +38,17 @@ FACTORIES = {"smc": smc, "dob": dob}
 
 def _run(name: str, plant: str, disturbance: str, duration: float, ok: bool = True,
          **options):
-    """A run of the circle at its default speed under controller `name` (a rival built by its
-    factory, or a built-in); returns the full-rate timeseries and the run's status (asserted
-    "ok" unless `ok` is False)."""
-    sc = resolve(None, {"plant": plant, "disturbance.name": disturbance, "duration": duration,
-                        "controller.name": "pd" if name == "pd" else "pd-afc"})
-    parts = build(sc)
+    """A run of the circle at its default speed under controller `name`: a rival as an object
+    from its factory (as a user holds one), or a built-in by name. Returns the full-rate
+    timeseries and the run (asserted "ok" unless `ok` is False)."""
+    sc = {"plant": plant, "disturbance": {"name": disturbance}, "duration": duration}
     if name in FACTORIES:
-        parts.controller = FACTORIES[name](params=parts.params, dt=parts.plant.dt, **options)
-    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, parts.n,
-                   max_error=float(sc["divergence"]["max_error"]))
-    assert res.status == "ok" or not ok, res.reason
-    return timeseries(res, parts.ref), res.status
+        run = wmr_mj.simulate(sc, controller=FACTORIES[name](params=RobotParams(), dt=0.001,
+                                                              **options))
+    else:
+        run = wmr_mj.simulate({**sc, "controller": {"name": name}})
+    assert run.status == "ok" or not ok, run.reason
+    return run.timeseries, run
 
 
 def _rms_pos(ts) -> float:
@@ -101,7 +100,7 @@ def test_the_smc_error_is_what_its_boundary_layer_predicts():
 
 
 def test_the_dob_estimate_converges_to_the_injected_disturbance():
-    ts, _ = _run("dob", "analytic", "feasible", 10.0)
+    ts, run = _run("dob", "analytic", "feasible", 10.0)
     amplitude = float(np.abs(ts["disturbance"]).max())
     assert amplitude == pytest.approx(6.0, rel=0.05)
     late = ts["t"] > 0.2  # ten time constants of the Q-filter
@@ -109,9 +108,13 @@ def test_the_dob_estimate_converges_to_the_injected_disturbance():
     err = err[np.isfinite(err).all(axis=1)]
     # The filter's lag, omega (1/omega_q + dt) of the amplitude: 0.09 N m RMS per wheel.
     assert float(np.sqrt(np.mean(err**2))) < 0.15 < amplitude / 30
-    # The SMC estimates nothing: NaN, logged as absent.
-    ts, _ = _run("smc", "analytic", "feasible", 0.1)
+    # The whole run's figure, as metrics.json reports it (the Q-filter's first 0.2 s included:
+    # measured 0.155 N m).
+    assert run.metrics["disturbance_estimate_rms"] < 0.25
+    # The SMC estimates nothing: NaN, logged as absent, and no estimate figure.
+    ts, run = _run("smc", "analytic", "feasible", 0.1)
     assert np.isnan(ts["estimate"]).all()
+    assert run.metrics["disturbance_estimate_rms"] is None
 
 
 def test_contact_physics_bounds_the_inner_bandwidths():
@@ -119,17 +122,19 @@ def test_contact_physics_bounds_the_inner_bandwidths():
     # nominal M̄ says (its soft contact lets them turn against the floor): the turning mode's
     # loop gain is that much higher than designed, which is why omega_s and omega_q are 50 rad/s
     # (docs/api.md). Measured: the DOB diverges from omega_q near 130 rad/s, the SMC's layer
-    # chatters (its torque bounded by k) from omega_s near 130 rad/s; neither on the analytic
-    # plant.
+    # chatters (its torque bounded by k) between omega_s = 120 and 150 rad/s; neither on the
+    # analytic plant.
+    from wmr_mj.build import build
     from wmr_mj.params import ReducedModel
+    from wmr_mj.scenario import resolve
 
-    parts = build(resolve(None, {"plant": "mujoco", "duration": 0.01}))
+    parts = build(resolve({"plant": "mujoco", "duration": 0.01}))
     a = np.array(parts.plant.response_matrix()).reshape(2, 2)
     gains = sorted(np.linalg.eigvals(np.array(ReducedModel(parts.params).M) @ a).real)
     assert gains[0] == pytest.approx(1.0, abs=0.05) and 8.0 < gains[1] < 16.0
 
-    ts, status = _run("dob", "mujoco", "feasible", 1.0, ok=False, omega_q=150.0)
-    assert status == "diverged" and not np.isfinite(ts["p"][500:]).any()
+    ts, run = _run("dob", "mujoco", "feasible", 1.0, ok=False, omega_q=150.0)
+    assert run.status == "diverged" and run.diverged_at < 0.5
     _run("dob", "mujoco", "feasible", 1.0)  # the default: ok
     _run("dob", "analytic", "feasible", 1.0, omega_q=150.0)
 
@@ -244,3 +249,86 @@ def test_a_robot_without_lever_arm_is_refused():
     with pytest.raises(InputError) as e:
         DisturbanceObserverController(RobotParams(d=0.0), 0.001)
     assert e.value.field == "robot.d"
+
+
+# --- by name, through the entry points pyproject.toml declares --------------------------------
+
+
+def _declared() -> dict:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def test_pyproject_declares_them_as_entry_points_of_the_package():
+    doc = _declared()
+    eps = doc["project"]["entry-points"]["wmr_mj.controllers"]
+    assert eps == {"smc": "wmr_mj.controllers.rivals:smc",
+                   "dob": "wmr_mj.controllers.rivals:dob"}
+    for name, target in eps.items():
+        module, attr = target.split(":")
+        assert getattr(importlib.import_module(module), attr) is FACTORIES[name]
+    assert "wmr_mj.controllers.rivals" in doc["tool"]["setuptools"]["packages"]
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """The environment `pip install` of this checkout makes, as far as these names go: a
+    dist-info whose entry_points.txt holds pyproject's `wmr_mj.controllers` group (the install
+    the tests run under may predate it; where it has them, both agree)."""
+    site = tmp_path_factory.mktemp("site")
+    info = site / "wmr_mj_rivals_probe-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: wmr-mj-rivals-probe\n"
+                                   "Version: 1.0\n")
+    eps = _declared()["project"]["entry-points"]["wmr_mj.controllers"]
+    (info / "entry_points.txt").write_text(
+        "[wmr_mj.controllers]\n" + "".join(f"{k} = {v}\n" for k, v in eps.items()))
+    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(ROOT)]))
+
+
+def _cli(env, *args, cwd):
+    return subprocess.run([sys.executable, "-m", "wmr_mj.cli", *args], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_by_name_in_run(installed, tmp_path):
+    r = _cli(installed, "run", "--help", cwd=tmp_path)
+    assert r.returncode == 0 and "smc" in r.stdout and "dob" in r.stdout
+    r = _cli(installed, "run", "--controller", "smc", "--plant", "analytic", "--disturbance",
+             "feasible", "--duration", "2", "--no-rerun", "--out", "smc", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "smc" / "metrics.json").read_text())
+    assert doc["scenario"]["controller"] == {"name": "smc", "lam": 10.0, "k": 6.0,
+                                             "omega_s": 50.0}
+    assert doc["status"] == "ok" and doc["metrics"]["rms_pos"] < 6e-3
+    assert doc["metrics"]["disturbance_estimate_rms"] is None
+    r = _cli(installed, "run", "--controller", "dob", "--plant", "mujoco", "--disturbance",
+             "feasible", "--duration", "2", "--set", "controller.omega_q=80", "--no-rerun",
+             "--out", "dob", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "dob" / "metrics.json").read_text())
+    assert doc["scenario"]["controller"]["omega_q"] == 80
+    assert doc["metrics"]["rms_pos"] < 1e-3 and doc["metrics"]["disturbance_estimate_rms"] < 0.3
+    # A bad gain: one line naming it, exit 2, nothing run.
+    r = _cli(installed, "run", "--controller", "smc", "--plant", "analytic", "--set",
+             "controller.omega_s=1500", "--out", "bad", cwd=tmp_path)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "controller.omega_s" in r.stderr and not (tmp_path / "bad" / "metrics.json").exists()
+
+
+def test_by_name_in_paper_beside_pd_afc(installed, tmp_path):
+    r = _cli(installed, "paper", "--controllers", "pd-afc,smc,dob", "--trajectories", "circle",
+             "--disturbances", "feasible", "--plants", "analytic,mujoco", "--readings", "none",
+             "--duration", "10", "--jobs", "1", "--out", "paper", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = (tmp_path / "paper" / "summary.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    got = {(g["controller"], g["plant"]): g for g in
+           (dict(zip(head, line.split(","), strict=True)) for line in rows[1:])}
+    assert set(got) == {(c, p) for c in ("pd-afc", "smc", "dob") for p in ("analytic", "mujoco")}
+    for plant in ("analytic", "mujoco"):
+        pd_afc = float(got["pd-afc", plant]["rms_pos"])
+        assert float(got["smc", plant]["rms_pos"]) * 5 < pd_afc
+        assert float(got["dob", plant]["rms_pos"]) * 40 < pd_afc
+    report = (tmp_path / "paper" / "report.md").read_text()
+    feasible = report[report.index("The feasible disturbance"):]
+    assert "| circle | smc |" in feasible and "| circle | dob |" in feasible
