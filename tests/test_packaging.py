@@ -123,6 +123,7 @@ def test_the_wheel_holds_wmr_mj_alone_with_its_controllers_and_model(wheel: Path
     assert {n.split("/")[0] for n in names} == {"wmr_mj", info}  # no controllers, tests, bench
     assert top_level == ["wmr_mj"]
     assert "wmr-mj = wmr_mj.cli:main" in entry_points
+    assert "smc = wmr_mj.controllers.rivals:smc" in entry_points  # controllers by entry point
     assert {"wmr_mj/models/wmr/wmr.xml", "wmr_mj/models/wmr/README.md",
             "wmr_mj/controllers/tracking.py"} <= names
     # Every file of the three folders, so a sub-package missing from pyproject's list (or a data
@@ -159,6 +160,11 @@ def test_the_installed_wheel_validates_and_runs_both_plants_from_elsewhere(insta
           "--no-rerun", "--out", "mj"], tmp_path, WMR_MJ_NO_COMPILE="1")
     m = json.loads((tmp_path / "mj" / "metrics.json").read_text())
     assert m["status"] == "ok" and m["metrics"]["rms_pos"] < 0.05
+    # A controller the wheel declares as an entry point, by name (controllers/rivals).
+    _run([cli, "run", "--plant", "analytic", "--duration", "1", "--controller", "dob",
+          "--no-rerun", "--out", "dob"], tmp_path)
+    m = json.loads((tmp_path / "dob" / "metrics.json").read_text())
+    assert m["status"] == "ok" and m["scenario"]["controller"]["name"] == "dob"
 
 
 def test_an_editable_install_maps_the_sub_packages_to_its_checkout(tmp_path: Path) -> None:
