@@ -37,7 +37,7 @@ Gains (docs/api.md, "Writing a controller: two worked examples"):
 
 The paper's 10 kN m needs k >= 10^4 N m (only the analytic plant can apply 2 10^4 N m), and
 with these bandwidths leaves an error of metres (7071 / 1.88 / 500 m): rejecting it takes
-λ ω_s near its limit at this dt (ω_s = 500, λ = 50).
+λ ω_s near its limit at this dt, on the analytic plant only (ω_s = 500, λ = 50).
 """
 
 from __future__ import annotations
