@@ -127,6 +127,21 @@ def _sense(k, ob, noise, noisy, ba, bt):
 
 
 @_jit
+def _mujoco_linearise(ma, da, ctrl, qacc, ix, tr, tl, a0r, a0l, hr, hl, resp):
+    """MujocoPlant._linearise."""
+    ctrl[ix[0]] = tr + hr
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a1r, a1l = qacc[ix[2]], qacc[ix[3]]
+    ctrl[ix[0]] = tr
+    ctrl[ix[1]] = tl + hl
+    _mj_forward_skip(ma, da, STAGE_VEL, 1)
+    a2r, a2l = qacc[ix[2]], qacc[ix[3]]
+    ctrl[ix[1]] = tl
+    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6], resp[7]) = _linear_response(
+        tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+
+
+@_jit
 def _mujoco_respond(ma, da, ctrl, qfrc, qacc, ix, dr, dl, resp):
     """MujocoPlant.respond."""
     qfrc[ix[2]] = dr
@@ -135,16 +150,8 @@ def _mujoco_respond(ma, da, ctrl, qfrc, qacc, ix, dr, dl, resp):
     tr, tl = ctrl[ix[0]], ctrl[ix[1]]
     _mj_forward_skip(ma, da, STAGE_VEL, 1)
     a0r, a0l = qacc[ix[2]], qacc[ix[3]]
-    ctrl[ix[0]] = tr + PERTURBATION
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a1r, a1l = qacc[ix[2]], qacc[ix[3]]
-    ctrl[ix[0]] = tr
-    ctrl[ix[1]] = tl + PERTURBATION
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a2r, a2l = qacc[ix[2]], qacc[ix[3]]
-    ctrl[ix[1]] = tl
-    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6], resp[7]) = _linear_response(
-        tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, PERTURBATION, PERTURBATION)
+    _mujoco_linearise(ma, da, ctrl, qacc, ix, tr, tl, a0r, a0l, PERTURBATION, PERTURBATION,
+                      resp)
 
 
 @_jit
@@ -158,16 +165,7 @@ def _mujoco_refine(ma, da, ctrl, qacc, ix, tr, tl, resp):
         return True
     hr = PERTURBATION if tr >= resp[6] else -PERTURBATION
     hl = PERTURBATION if tl >= resp[7] else -PERTURBATION
-    ctrl[ix[0]] = tr + hr
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a1r, a1l = qacc[ix[2]], qacc[ix[3]]
-    ctrl[ix[0]] = tr
-    ctrl[ix[1]] = tl + hl
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a2r, a2l = qacc[ix[2]], qacc[ix[3]]
-    ctrl[ix[1]] = tl
-    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6], resp[7]) = _linear_response(
-        tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+    _mujoco_linearise(ma, da, ctrl, qacc, ix, tr, tl, a0r, a0l, hr, hl, resp)
     return False
 
 

@@ -195,16 +195,24 @@ class MujocoPlant:
         tr, tl = ctrl.item(ar), ctrl.item(al)
         _mj_forward_skip(m, d, STAGE_VEL, 1)
         a0r, a0l = qacc.item(vr), qacc.item(vl)
-        ctrl[ar] = tr + PERTURBATION
+        self._linearise(tr, tl, a0r, a0l, PERTURBATION, PERTURBATION)
+
+    def _linearise(self, tr: float, tl: float, a0r: float, a0l: float, hr: float,
+                   hl: float) -> None:
+        """self.response from the accelerations (a0r, a0l) at torques (tr, tl) and the
+        acceleration stage at hr more on the right wheel, then hl more on the left."""
+        m, d = self.model, self.data
+        ctrl, qacc = self._ctrl, self._qacc
+        ar, al, vr, vl = self._ar, self._al, self._vr, self._vl
+        ctrl[ar] = tr + hr
         _mj_forward_skip(m, d, STAGE_VEL, 1)
         a1r, a1l = qacc.item(vr), qacc.item(vl)
         ctrl[ar] = tr
-        ctrl[al] = tl + PERTURBATION
+        ctrl[al] = tl + hl
         _mj_forward_skip(m, d, STAGE_VEL, 1)
         a2r, a2l = qacc.item(vr), qacc.item(vl)
         ctrl[al] = tl
-        self.response[:] = linear_response(tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, PERTURBATION,
-                                           PERTURBATION)
+        self.response[:] = linear_response(tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
 
     def refine(self, tau_r: float, tau_l: float) -> bool:
         """Whether the response predicts the wheel accelerations of these (solved) torques: the
@@ -224,15 +232,7 @@ class MujocoPlant:
             return True
         hr = PERTURBATION if tau_r >= resp[6] else -PERTURBATION
         hl = PERTURBATION if tau_l >= resp[7] else -PERTURBATION
-        ctrl[ar] = tau_r + hr
-        _mj_forward_skip(m, d, STAGE_VEL, 1)
-        a1r, a1l = qacc.item(vr), qacc.item(vl)
-        ctrl[ar] = tau_r
-        ctrl[al] = tau_l + hl
-        _mj_forward_skip(m, d, STAGE_VEL, 1)
-        a2r, a2l = qacc.item(vr), qacc.item(vl)
-        ctrl[al] = tau_l
-        resp[:] = linear_response(tau_r, tau_l, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+        self._linearise(tau_r, tau_l, a0r, a0l, hr, hl)
         return False
 
     def response_matrix(self) -> tuple[float, float, float, float]:
