@@ -443,7 +443,7 @@ def test_import_is_light_and_mujocos_warning_handler_is_set_only_while_stepping(
     print(f"import wmr_mj: {float(seconds) * 1e3:.0f} ms; modules {mine}")
     assert heavy == "[]"
     assert eval(mine) == ["wmr_mj", "wmr_mj._checkout", "wmr_mj._version", "wmr_mj.api",
-                          "wmr_mj.errors", "wmr_mj.registry"]
+                          "wmr_mj.errors", "wmr_mj.gym_registration", "wmr_mj.registry"]
     assert before == "None"  # importing the plant module sets nothing
     assert stepping == "True 10 None"  # set while the run stepped, and put back after
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
