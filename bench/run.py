@@ -39,6 +39,13 @@ a neighbour's burst of load slows both sides of a ratio alike.
    the same scenario with the sampled loop, per step, on each plant. The bench scenario without
    its sensor noise (the algebraic loop reads the plant's response, not the sensors, and refuses
    noise), on both sides.
+8. Gymnasium step / bare mj_step: `step` of `gymnasium.make("wmr_mj/Tracking-v0")` on the bench
+   scenario (MuJoCo; with the wrappers `make` adds), given PD-AFC's torques of the same run as
+   its actions (numpy arrays made beforehand), against the bare mj_step loop of figure 1 on the
+   environment's model and data from the same initial state. For information: the unwrapped
+   environment's step.
+
+    .venv/bin/python bench/run.py --only gym    # one figure; the others in --out are kept
 """
 
 from __future__ import annotations
@@ -90,7 +97,12 @@ TARGETS = {
     "video_over_renderer": ("<=", 1.5),
     "algebraic_over_sampled_analytic": ("<=", 1.5),
     "algebraic_over_sampled_mujoco": ("<=", 3.0),
+    "gym_over_mj_step": ("<=", 2.0),
 }
+
+
+# The cases main() measures, in its order (--only picks among them).
+CASES = ("run", "loop", "video", "algebraic", "parallel", "gym")
 
 
 def scenario(plant: str, duration: float) -> dict[str, Any]:
@@ -223,6 +235,57 @@ def measure_algebraic(rounds: int, steps: int) -> dict[str, Any]:
         out[f"algebraic_over_sampled_{plant}"] = statistics.median(
             a / b for a, b in zip(alg, smp, strict=True))
     return out
+
+
+# --- 8: the Gymnasium environment's step against bare mj_step ----------------------------------
+
+def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
+    import gymnasium
+
+    import wmr_mj  # noqa: F401  (registers wmr_mj/Tracking-v0)
+
+    duration = steps * 0.001
+    sc = scenario("mujoco", duration)
+    env = gymnasium.make("wmr_mj/Tracking-v0", scenario=sc)
+    raw = env.unwrapped
+    parts = build(sc)
+    actions = [np.array(row) for row in _loop_cost(parts, steps)[1][:, 8:10].tolist()]
+
+    def env_cost(e: Any) -> float:
+        e.reset(seed=int(sc["seed"]))
+        step = e.step
+        t0 = time.thread_time()
+        for a in actions:
+            step(a)
+        return (time.thread_time() - t0) / steps
+
+    def bare_cost() -> float:
+        raw.reset(seed=int(sc["seed"]))
+        m, d = raw.plant.model, raw.plant.data
+        t0 = time.thread_time()
+        for _ in range(steps):
+            mujoco.mj_step(m, d)
+        return (time.thread_time() - t0) / steps
+
+    env_cost(env)  # warm-up
+    bare_cost()
+    made, unwrapped, bare = [], [], []
+    for _ in range(rounds):
+        made.append(env_cost(env))
+        bare.append(bare_cost())
+        unwrapped.append(env_cost(raw))
+    return {
+        "what": f"{rounds} interleaved rounds of {steps} steps (dt 1 ms) from the same initial "
+                "state, PD-AFC's torques of the bench run as actions; CPU time of this thread; "
+                "medians",
+        "rounds": rounds, "steps": steps,
+        "gym_us_per_step": 1e6 * statistics.median(made),
+        "gym_unwrapped_us_per_step": 1e6 * statistics.median(unwrapped),
+        "bare_mj_step_us_per_step": 1e6 * statistics.median(bare),
+        "gym_over_mj_step": statistics.median(a / b for a, b in zip(made, bare, strict=True)),
+        "gym_unwrapped_over_mj_step": statistics.median(
+            a / b for a, b in zip(unwrapped, bare, strict=True)),
+    }
 
 
 # --- 3, 4: memory and output cost of one 360 s run, in a child process --------------------------
@@ -408,34 +471,61 @@ def _verdict(key: str, value: float) -> bool:
     return {"<=": value <= target, ">=": value >= target, "<": value < target}[op]
 
 
+def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
+    """The table's rows of the figures in `results` (a run with --only has some of them)."""
+    rows: list[tuple[str, str | None, float, str]] = []
+    if "loop" in results:
+        loop = results["loop"]
+        rows += [
+            ("loop / bare mj_step (per step)", "loop_over_mj_step", loop["loop_over_mj_step"],
+             f"{loop['loop_us_per_step']:.2f} us vs {loop['bare_mj_step_us_per_step']:.2f} us"),
+            ("  (vs mj_step on the run's torques)", None, loop["loop_over_replayed_mj_step"],
+             f"replayed {loop['replayed_mj_step_us_per_step']:.2f} us: information only"),
+            ("  (the Python loop / bare mj_step)", None, loop["python_loop_over_mj_step"],
+             f"{loop['python_loop_us_per_step']:.2f} us: a user's own controller or plant; "
+             f"same bits as compiled: {loop['compiled_equals_python']}"),
+            ("MuJoCo / analytic (per sim. s)", "mujoco_over_analytic",
+             loop["mujoco_over_analytic"], f"analytic {loop['analytic_us_per_step']:.2f} us/step"),
+        ]
+    if "parallel" in results:
+        par = results["parallel"]
+        rows.append((f"parallel efficiency ({par['jobs']} jobs)", "parallel_efficiency",
+                     par["parallel_efficiency"],
+                     f"sum {par['sum_single_core_s']:.1f} s, wall {par['parallel_wall_s']:.1f} s"))
+    if "run" in results:
+        run = results["run"]
+        rows += [
+            ("peak RSS, 360 s run (MB)", "peak_rss_mb", run["peak_rss_mb"], ""),
+            ("npz + rrd / loop time", "output_over_loop", run["output_over_loop"],
+             f"npz {run['npz_s']:.2f} s, rrd {run['rrd_s']:.2f} s, loop {run['loop_s']:.2f} s, "
+             f"whole run {run['run_scenario_s']:.2f} s"),
+        ]
+    if "video" in results:
+        vid = results["video"]
+        rows.append(("video / Renderer alone (per frame)", "video_over_renderer",
+                     vid["video_over_renderer"],
+                     f"{1e3 * vid['render_video_s_per_frame']:.1f} ms vs "
+                     f"{1e3 * vid['renderer_alone_s_per_frame']:.1f} ms"))
+    if "algebraic" in results:
+        alg = results["algebraic"]
+        rows += [(f"algebraic / sampled AFC, {plant}", f"algebraic_over_sampled_{plant}",
+                  alg[f"algebraic_over_sampled_{plant}"],
+                  f"{alg[f'{plant}_algebraic_us_per_step']:.2f} us vs "
+                  f"{alg[f'{plant}_sampled_us_per_step']:.2f} us per step")
+                 for plant in ("analytic", "mujoco")]
+    if "gym" in results:
+        gym = results["gym"]
+        rows += [
+            ("Gymnasium step / bare mj_step", "gym_over_mj_step", gym["gym_over_mj_step"],
+             f"{gym['gym_us_per_step']:.2f} us vs {gym['bare_mj_step_us_per_step']:.2f} us"),
+            ("  (the unwrapped environment)", None, gym["gym_unwrapped_over_mj_step"],
+             f"{gym['gym_unwrapped_us_per_step']:.2f} us: without make's wrappers"),
+        ]
+    return rows
+
+
 def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    loop, run, par, vid, alg = (results[k] for k in ("loop", "run", "parallel", "video",
-                                                     "algebraic"))
-    rows = [
-        ("loop / bare mj_step (per step)", "loop_over_mj_step", loop["loop_over_mj_step"],
-         f"{loop['loop_us_per_step']:.2f} us vs {loop['bare_mj_step_us_per_step']:.2f} us"),
-        ("  (vs mj_step on the run's torques)", None, loop["loop_over_replayed_mj_step"],
-         f"replayed {loop['replayed_mj_step_us_per_step']:.2f} us: information only"),
-        ("  (the Python loop / bare mj_step)", None, loop["python_loop_over_mj_step"],
-         f"{loop['python_loop_us_per_step']:.2f} us: a user's own controller or plant; "
-         f"same bits as compiled: {loop['compiled_equals_python']}"),
-        ("MuJoCo / analytic (per sim. s)", "mujoco_over_analytic", loop["mujoco_over_analytic"],
-         f"analytic {loop['analytic_us_per_step']:.2f} us/step"),
-        (f"parallel efficiency ({par['jobs']} jobs)", "parallel_efficiency",
-         par["parallel_efficiency"],
-         f"sum {par['sum_single_core_s']:.1f} s, wall {par['parallel_wall_s']:.1f} s"),
-        ("peak RSS, 360 s run (MB)", "peak_rss_mb", run["peak_rss_mb"], ""),
-        ("npz + rrd / loop time", "output_over_loop", run["output_over_loop"],
-         f"npz {run['npz_s']:.2f} s, rrd {run['rrd_s']:.2f} s, loop {run['loop_s']:.2f} s, "
-         f"whole run {run['run_scenario_s']:.2f} s"),
-        ("video / Renderer alone (per frame)", "video_over_renderer", vid["video_over_renderer"],
-         f"{1e3 * vid['render_video_s_per_frame']:.1f} ms vs "
-         f"{1e3 * vid['renderer_alone_s_per_frame']:.1f} ms"),
-    ] + [(f"algebraic / sampled AFC, {plant}", f"algebraic_over_sampled_{plant}",
-          alg[f"algebraic_over_sampled_{plant}"],
-          f"{alg[f'{plant}_algebraic_us_per_step']:.2f} us vs "
-          f"{alg[f'{plant}_sampled_us_per_step']:.2f} us per step")
-         for plant in ("analytic", "mujoco")]
+    rows = _rows(results)
     lines = [f"{'figure':36} {'measured':>9} {'target':>8}  {'':4}  detail"]
     summary = {}
     for name, key, value, detail in rows:
@@ -448,9 +538,8 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         lines.append(f"{name:36} {value:9.3f} {op + ' ' + format(target, 'g'):>8}  "
                      f"{'pass' if ok else 'FAIL':4}  {detail}")
     lines.append("")
-    lines += [f"{key}: {results[key]['what']}"
-              for key in ("loop", "run", "parallel", "video", "algebraic")
-              if "what" in results[key]]
+    lines += [f"{key}: {results[key]['what']}" for key in CASES
+              if key in results and "what" in results[key]]
     return "\n".join(lines), summary
 
 
@@ -459,6 +548,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="smaller samples, about 40 s")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"),
                     help="where to write the results (default bench/results.json)")
+    ap.add_argument("--only", metavar="CASE[,CASE]",
+                    help=f"measure only these of {','.join(CASES)}; the others' entries in --out "
+                         "are kept")
     ap.add_argument("--child-run", nargs=2, metavar=("DURATION", "DIR"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child_run:
@@ -473,7 +565,16 @@ def main(argv: list[str] | None = None) -> int:
              ("loop", lambda: measure_loop(plan["rounds"], plan["steps"])),
              ("video", lambda: measure_video(plan["video_s"])),
              ("algebraic", lambda: measure_algebraic(plan["rounds"], plan["steps"])),
-             ("parallel", lambda: measure_parallel(plan["matrix_s"]))]
+             ("parallel", lambda: measure_parallel(plan["matrix_s"])),
+             ("gym", lambda: measure_gym(plan["rounds"], plan["steps"]))]
+    if a.only:
+        only = a.only.split(",")
+        unknown = sorted(set(only) - set(CASES))
+        if unknown:
+            print(f"bench: --only: got {unknown[0]!r}; allowed: {', '.join(CASES)}",
+                  file=sys.stderr)
+            return 2
+        steps = [(key, fn) for key, fn in steps if key in only]
     for key, fn in steps:
         t0 = time.perf_counter()
         print(f"bench: {key} ...", file=sys.stderr, flush=True)
@@ -485,6 +586,11 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
     text, summary = table(results)
     print(text)
+    if a.only and Path(a.out).is_file():
+        # The figures not measured now keep their last measure.
+        old = json.loads(Path(a.out).read_text())
+        summary = {**old.get("summary", {}), **summary}
+        results = {**{k: v for k, v in old.items() if k in CASES}, **results}
     doc = {"summary": summary, **results, "quick": a.quick,
            "bench_s": time.perf_counter() - t_all,
            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),

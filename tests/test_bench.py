@@ -114,6 +114,9 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                       for k, v in ((f"algebraic_over_sampled_{p}", 1.1),
                                    (f"{p}_sampled_us_per_step", 1.0),
                                    (f"{p}_algebraic_us_per_step", 1.1))},
+        "gym": {"gym_over_mj_step": 1.8, "gym_unwrapped_over_mj_step": 1.7,
+                "gym_us_per_step": 12.0, "gym_unwrapped_us_per_step": 11.0,
+                "bare_mj_step_us_per_step": 6.9},
     })
     assert set(summary) == set(bench.TARGETS)
     assert summary["output_over_loop"]["pass"] is False and "FAIL" in text
@@ -127,6 +130,16 @@ def test_bench_algebraic_figures_are_ratios_per_plant():
         for key in (f"algebraic_over_sampled_{plant}", f"{plant}_sampled_us_per_step",
                     f"{plant}_algebraic_us_per_step"):
             assert math.isfinite(doc[key]) and doc[key] > 0, key
+
+
+def test_bench_gym_figure_is_a_ratio_to_bare_mj_step():
+    bench = _bench()
+    doc = bench.measure_gym(rounds=1, steps=200)
+    for key in ("gym_over_mj_step", "gym_unwrapped_over_mj_step", "gym_us_per_step",
+                "bare_mj_step_us_per_step"):
+        assert math.isfinite(doc[key]) and doc[key] > 0, key
+    text, summary = bench.table({"gym": doc})  # one case alone (--only gym)
+    assert set(summary) == {"gym_over_mj_step"} and "Gymnasium step" in text
 
 
 def test_inertia_table_is_kept_on_disk_and_read_back_exactly(tmp_path, monkeypatch):
