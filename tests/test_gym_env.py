@@ -165,7 +165,6 @@ def test_bad_arguments_name_the_key():
 
 REGISTRATION = """
 import sys
-{first}
 import wmr_mj
 print('gymnasium' in sys.modules)
 import gymnasium
@@ -174,14 +173,22 @@ print(type(gymnasium.__spec__.loader).__name__)
 """
 
 
-@pytest.mark.parametrize("first", ["", "import gymnasium"])
-def test_import_wmr_mj_registers_the_id_without_importing_gymnasium(first):
-    r = subprocess.run([sys.executable, "-c", REGISTRATION.format(first=first, id=ENV_ID)],
+def test_import_wmr_mj_registers_the_id_without_importing_gymnasium():
+    r = subprocess.run([sys.executable, "-c", REGISTRATION.format(id=ENV_ID)],
                        capture_output=True, text=True, timeout=120,
                        env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert r.returncode == 0, r.stderr
     imported, registered, loader = r.stdout.strip().splitlines()
-    # Imported only where the script imported it first; registered either way, lazily.
-    assert imported == str(bool(first))
+    assert imported == "False"
+    # Registered once gymnasium is imported, lazily: neither the environment nor MuJoCo yet.
     assert registered == "True False False"
     assert loader == "SourceFileLoader"  # gymnasium keeps its own loader
+
+
+def test_with_gymnasium_imported_first_the_id_is_registered_at_once(monkeypatch):
+    from wmr_mj import gym_registration
+
+    monkeypatch.delitem(gymnasium.registry, ENV_ID)
+    gym_registration.install()
+    assert gymnasium.registry[ENV_ID].entry_point == "wmr_mj.gym_env:TrackingEnv"
+    assert not any(isinstance(f, gym_registration.RegisterOnImport) for f in sys.meta_path)
