@@ -94,7 +94,8 @@ class TrackingEnv(gymnasium.Env):
                  "duration": duration, "dt": dt, "seed": seed, "sensors": sensors,
                  "robot": robot, "divergence": divergence, "environment": environment}
         overrides: dict[str, Any] = {}
-        for key, value in given.items():
+        for key in SCENARIO_KEYS:
+            value = given[key]
             if value is None:
                 continue
             if key in _NAMING and isinstance(value, str):
