@@ -43,7 +43,8 @@ a neighbour's burst of load slows both sides of a ratio alike.
    scenario (MuJoCo; with the wrappers `make` adds), given PD-AFC's torques of the same run as
    its actions (numpy arrays made beforehand), against the bare mj_step loop of figure 1 on the
    environment's model and data from the same initial state. For information: the unwrapped
-   environment's step.
+   environment's step, and the Python loop of figure 1 in the same rounds (on a loaded machine
+   Python code slows more than MuJoCo's C: this shows by how much at the time).
 
     .venv/bin/python bench/run.py --only gym    # one figure; the others in --out are kept
 """
@@ -269,11 +270,13 @@ def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
 
     env_cost(env)  # warm-up
     bare_cost()
-    made, unwrapped, bare = [], [], []
+    _loop_cost(parts, min(steps, 500), compiled=False)
+    made, unwrapped, bare, python = [], [], [], []
     for _ in range(rounds):
         made.append(env_cost(env))
         bare.append(bare_cost())
         unwrapped.append(env_cost(raw))
+        python.append(_loop_cost(parts, steps, compiled=False)[0])
     return {
         "what": f"{rounds} interleaved rounds of {steps} steps (dt 1 ms) from the same initial "
                 "state, PD-AFC's torques of the bench run as actions; CPU time of this thread; "
@@ -285,6 +288,10 @@ def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
         "gym_over_mj_step": statistics.median(a / b for a, b in zip(made, bare, strict=True)),
         "gym_unwrapped_over_mj_step": statistics.median(
             a / b for a, b in zip(unwrapped, bare, strict=True)),
+        # The Python loop of figure 1 (PD-AFC included) in the same rounds: how much the
+        # machine's load weighs on Python against MuJoCo's C at this moment.
+        "python_loop_over_mj_step": statistics.median(
+            a / b for a, b in zip(python, bare, strict=True)),
     }
 
 
@@ -520,6 +527,8 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
              f"{gym['gym_us_per_step']:.2f} us vs {gym['bare_mj_step_us_per_step']:.2f} us"),
             ("  (the unwrapped environment)", None, gym["gym_unwrapped_over_mj_step"],
              f"{gym['gym_unwrapped_us_per_step']:.2f} us: without make's wrappers"),
+            ("  (the Python loop, same rounds)", None, gym["python_loop_over_mj_step"],
+             "PD-AFC in the Python loop: information only"),
         ]
     return rows
 

@@ -115,6 +115,7 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                                    (f"{p}_sampled_us_per_step", 1.0),
                                    (f"{p}_algebraic_us_per_step", 1.1))},
         "gym": {"gym_over_mj_step": 1.8, "gym_unwrapped_over_mj_step": 1.7,
+                "python_loop_over_mj_step": 1.9,
                 "gym_us_per_step": 12.0, "gym_unwrapped_us_per_step": 11.0,
                 "bare_mj_step_us_per_step": 6.9},
     })
