@@ -87,6 +87,20 @@ def test_divergence_terminates_at_the_runs_step_with_its_reason():
         ("diverged", run.diverged_at, run.reason)
 
 
+def test_mujocos_divergence_under_the_papers_disturbance_is_the_runs():
+    # PD-AFC's torques grow to 1e10 N m before MuJoCo gives up: a bound that clips none.
+    env = gymnasium.make(ENV_ID, plant="mujoco", duration=0.05, max_torque=1e300)
+    u = env.unwrapped
+    *_, ends, info = _drive(env, make_controller(u.scenario, u.params))
+    run = wmr_mj.simulate(u.scenario)
+    assert run.status == "diverged" and ends[-1] == (True, False)
+    assert (info["status"], info["diverged_at"], info["reason"]) == \
+        ("diverged", run.diverged_at, run.reason)
+    assert "friction" in info["reason"] and "MuJoCo instability" in info["reason"]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2))
+
+
 @pytest.mark.parametrize("plant", ["analytic", "mujoco"])
 def test_passes_gymnasiums_env_checker(plant):
     env = gymnasium.make(ENV_ID, plant=plant, duration=0.05, disturbance="feasible",

@@ -16,6 +16,7 @@ reward and episode ends.
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 from collections.abc import Mapping
 from math import cos, sin
@@ -118,8 +119,10 @@ class TrackingEnv(gymnasium.Env):
         self.friction_torque = friction_torque_limit(parts.params)
         if max_torque is None:
             max_torque = self.friction_torque + peak
-        elif not (is_number(max_torque) and 0.0 < max_torque <= MAX_MAGNITUDE):
-            raise InputError("max_torque", max_torque, f"a number in (0, {MAX_MAGNITUDE:g}] (N m)")
+        elif not (is_number(max_torque) and 0.0 < max_torque < math.inf):
+            # Finite, the Box bounded; as large as a controller's own torques may be (PD-AFC's
+            # under the paper's disturbance on MuJoCo reach 1e10 N m before the run diverges).
+            raise InputError("max_torque", max_torque, "a finite number > 0 (N m)")
         if not (is_number(effort_weight) and 0.0 <= effort_weight <= MAX_MAGNITUDE):
             raise InputError("effort_weight", effort_weight,
                              f"a number in [0, {MAX_MAGNITUDE:g}]")
