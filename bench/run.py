@@ -40,11 +40,12 @@ a neighbour's burst of load slows both sides of a ratio alike.
    its sensor noise (the algebraic loop reads the plant's response, not the sensors, and refuses
    noise), on both sides.
 8. Gymnasium step / bare mj_step: `step` of `gymnasium.make("wmr_mj/Tracking-v0")` on the bench
-   scenario (MuJoCo; with the wrappers `make` adds), given PD-AFC's torques of the same run as
-   its actions (numpy arrays made beforehand), against the bare mj_step loop of figure 1 on the
-   environment's model and data from the same initial state. For information: the unwrapped
-   environment's step, and the Python loop of figure 1 in the same rounds (on a loaded machine
-   Python code slows more than MuJoCo's C: this shows by how much at the time).
+   scenario (MuJoCo), given PD-AFC's torques of the same run as its actions (numpy arrays made
+   beforehand), against the bare mj_step loop of figure 1 on the environment's model and data
+   from the same initial state. For information: the same with Gymnasium's passive checker
+   wrapped around it (`disable_env_checker=False`), and the Python loop of figure 1 in the same
+   rounds (on a loaded machine Python code slows more than MuJoCo's C: this shows by how much
+   at the time).
 
     .venv/bin/python bench/run.py --only gym    # one figure; the others in --out are kept
 """
@@ -248,6 +249,7 @@ def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
     duration = steps * 0.001
     sc = scenario("mujoco", duration)
     env = gymnasium.make("wmr_mj/Tracking-v0", scenario=sc)
+    checked = gymnasium.make("wmr_mj/Tracking-v0", scenario=sc, disable_env_checker=False)
     raw = env.unwrapped
     parts = build(sc)
     actions = [np.array(row) for row in _loop_cost(parts, steps)[1][:, 8:10].tolist()]
@@ -271,11 +273,12 @@ def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
     env_cost(env)  # warm-up
     bare_cost()
     _loop_cost(parts, min(steps, 500), compiled=False)
-    made, unwrapped, bare, python = [], [], [], []
+    env_cost(checked)
+    made, wrapped, bare, python = [], [], [], []
     for _ in range(rounds):
         made.append(env_cost(env))
         bare.append(bare_cost())
-        unwrapped.append(env_cost(raw))
+        wrapped.append(env_cost(checked))
         python.append(_loop_cost(parts, steps, compiled=False)[0])
     return {
         "what": f"{rounds} interleaved rounds of {steps} steps (dt 1 ms) from the same initial "
@@ -283,11 +286,11 @@ def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
                 "medians",
         "rounds": rounds, "steps": steps,
         "gym_us_per_step": 1e6 * statistics.median(made),
-        "gym_unwrapped_us_per_step": 1e6 * statistics.median(unwrapped),
+        "gym_checked_us_per_step": 1e6 * statistics.median(wrapped),
         "bare_mj_step_us_per_step": 1e6 * statistics.median(bare),
         "gym_over_mj_step": statistics.median(a / b for a, b in zip(made, bare, strict=True)),
-        "gym_unwrapped_over_mj_step": statistics.median(
-            a / b for a, b in zip(unwrapped, bare, strict=True)),
+        "gym_checked_over_mj_step": statistics.median(
+            a / b for a, b in zip(wrapped, bare, strict=True)),
         # The Python loop of figure 1 (PD-AFC included) in the same rounds: how much the
         # machine's load weighs on Python against MuJoCo's C at this moment.
         "python_loop_over_mj_step": statistics.median(
@@ -525,8 +528,8 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
         rows += [
             ("Gymnasium step / bare mj_step", "gym_over_mj_step", gym["gym_over_mj_step"],
              f"{gym['gym_us_per_step']:.2f} us vs {gym['bare_mj_step_us_per_step']:.2f} us"),
-            ("  (the unwrapped environment)", None, gym["gym_unwrapped_over_mj_step"],
-             f"{gym['gym_unwrapped_us_per_step']:.2f} us: without make's wrappers"),
+            ("  (with the passive env checker)", None, gym["gym_checked_over_mj_step"],
+             f"{gym['gym_checked_us_per_step']:.2f} us: make(..., disable_env_checker=False)"),
             ("  (the Python loop, same rounds)", None, gym["python_loop_over_mj_step"],
              "PD-AFC in the Python loop: information only"),
         ]

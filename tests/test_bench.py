@@ -114,9 +114,9 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                       for k, v in ((f"algebraic_over_sampled_{p}", 1.1),
                                    (f"{p}_sampled_us_per_step", 1.0),
                                    (f"{p}_algebraic_us_per_step", 1.1))},
-        "gym": {"gym_over_mj_step": 1.8, "gym_unwrapped_over_mj_step": 1.7,
+        "gym": {"gym_over_mj_step": 1.8, "gym_checked_over_mj_step": 1.9,
                 "python_loop_over_mj_step": 1.9,
-                "gym_us_per_step": 12.0, "gym_unwrapped_us_per_step": 11.0,
+                "gym_us_per_step": 12.0, "gym_checked_us_per_step": 12.5,
                 "bare_mj_step_us_per_step": 6.9},
     })
     assert set(summary) == set(bench.TARGETS)
@@ -136,7 +136,7 @@ def test_bench_algebraic_figures_are_ratios_per_plant():
 def test_bench_gym_figure_is_a_ratio_to_bare_mj_step():
     bench = _bench()
     doc = bench.measure_gym(rounds=1, steps=200)
-    for key in ("gym_over_mj_step", "gym_unwrapped_over_mj_step", "gym_us_per_step",
+    for key in ("gym_over_mj_step", "gym_checked_over_mj_step", "gym_us_per_step",
                 "bare_mj_step_us_per_step"):
         assert math.isfinite(doc[key]) and doc[key] > 0, key
     text, summary = bench.table({"gym": doc})  # one case alone (--only gym)

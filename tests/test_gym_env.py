@@ -60,7 +60,7 @@ def test_pd_afc_through_step_is_the_run_to_the_bit(plant, duration):
     assert np.array_equal(states[:, 6:8], ts["wheel_speed"])
     assert np.array_equal(torques, ts["torque"])
     assert np.array_equal(inertia, ts["inertia"])
-    with pytest.raises(RuntimeError, match="reset"):
+    with pytest.raises(gymnasium.error.ResetNeeded, match="reset"):
         env.step(np.zeros(2))
 
 
@@ -97,7 +97,7 @@ def test_mujocos_divergence_under_the_papers_disturbance_is_the_runs():
     assert (info["status"], info["diverged_at"], info["reason"]) == \
         ("diverged", run.diverged_at, run.reason)
     assert "friction" in info["reason"] and "MuJoCo instability" in info["reason"]
-    with pytest.raises(RuntimeError, match="reset"):
+    with pytest.raises(gymnasium.error.ResetNeeded, match="reset"):
         env.step(np.zeros(2))
 
 

@@ -212,8 +212,9 @@ class TrackingEnv(gymnasium.Env):
 
 
 def _outside(action: Any) -> Any:
-    raise RuntimeError("step() outside an episode: call reset() first (the episode ended or "
-                       "never began)")
+    # Gymnasium's own error for it (OrderEnforcing's, which `make` does not add here).
+    raise gymnasium.error.ResetNeeded("step() outside an episode: call reset() first (the "
+                                      "episode ended or never began)")
 
 
 def _episode(env: TrackingEnv) -> tuple[Any, np.ndarray, Reading, list[float]]:

@@ -28,9 +28,16 @@ ENTRY_POINT = "wmr_mj.gym_env:TrackingEnv"
 
 
 def register(gymnasium: Any) -> None:
-    """Register ENV_ID with this (imported) gymnasium, unless it is there already."""
+    """Register ENV_ID with this (imported) gymnasium, unless it is there already.
+
+    Without the two wrappers `make` adds by default, each a Python call per step: the
+    environment refuses a step outside an episode itself (OrderEnforcing's job), and passes
+    Gymnasium's full checker (tests/test_gym_env.py), of which PassiveEnvChecker repeats the
+    first step's part. `make(..., disable_env_checker=False)` adds the latter back.
+    """
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point=ENTRY_POINT)
+        gymnasium.register(id=ENV_ID, entry_point=ENTRY_POINT, order_enforce=False,
+                           disable_env_checker=True)
 
 
 class _Loader:
