@@ -24,9 +24,13 @@ from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
-import gymnasium
 import numpy as np
-from gymnasium import spaces
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+except ImportError as e:  # the extra is not installed
+    raise ImportError(f"wmr_mj.gym_env needs gymnasium: pip install 'wmr-mj[gym]' ({e})") from e
 
 from wmr_mj.build import build, initial_state
 from wmr_mj.divergence import explained, friction_note, plant_friction_bound
