@@ -80,7 +80,7 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
     n = int(round(duration / dt))
     t = np.arange(n) * dt
     env = make_environment(sc)
-    reference = make_reference(sc["trajectory"])
+    reference = make_reference(sc["trajectory"], sc["environment"])
     ref = reference.tabulate(t)
     dist = disturbance_table(sc["disturbance"], t, params, dt)
     # The bounds on input (wmr_mj.errors) keep these finite; this makes sure no NaN or

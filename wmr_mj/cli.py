@@ -16,7 +16,14 @@ from pathlib import Path
 from typing import Any
 
 from wmr_mj.argtypes import positive_int
-from wmr_mj.errors import MAX_JOBS, MAX_MAGNITUDE, InputError, OutputError, within
+from wmr_mj.errors import (
+    MAX_JOBS,
+    MAX_MAGNITUDE,
+    InputError,
+    OutputError,
+    PlanningError,
+    within,
+)
 from wmr_mj.gl import prepare_environment, require_offscreen_rendering
 from wmr_mj.outputs.files import check_out_dir
 from wmr_mj.outputs.folder import RUN_FILES, hold, release_all
@@ -61,6 +68,21 @@ def _seed(text: str) -> int:
 
 
 QUICK = 60.0
+
+
+def _non_negative_float(name: str):
+    allowed = f"{name}: got {{!r}}; allowed: a number >= 0 and <= {MAX_MAGNITUDE:g}"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(allowed.format(text)) from None
+        if not 0 <= v <= MAX_MAGNITUDE:
+            raise argparse.ArgumentTypeError(allowed.format(text))
+        return v
+
+    return parse
 
 
 def _point(name: str):
@@ -138,18 +160,23 @@ def _parser() -> argparse.ArgumentParser:
 
     _sweep.add_arguments(sw)
 
-    pl = sub.add_parser("plan", help="plan a path with the laser simulator")
-    pl.add_argument("what", choices=["roundabout"])
-    pl.add_argument("--out", help="output folder (default recordings/plan-roundabout)")
-    pl.add_argument("--entry", default="south", help="east | north | west | south")
-    pl.add_argument("--exit", default="north", help="east | north | west | south")
-    pl.add_argument("--side", default="right", choices=["right", "left"],
-                    help="traffic side: right circulates counter-clockwise, left clockwise")
-    pl.add_argument("--lane", default="inner", choices=["inner", "outer"])
-    pl.add_argument("--margin", type=_positive_float("--margin"), default=0.5,
-                    help="clearance beyond the robot's half-width, m")
-    pl.add_argument("--start", type=_point("--start"), help="X,Y in metres (default: entry lane)")
-    pl.add_argument("--goal", type=_point("--goal"), help="X,Y in metres (default: exit lane)")
+    pl = sub.add_parser("plan", help="plan a path with the laser simulator on a map")
+    pl.add_argument("what", metavar="MAP",
+                    help="roundabout, factory, or FILE.toml with an [environment] map")
+    pl.add_argument("--out", help="output folder (default recordings/plan-<map>)")
+    pl.add_argument("--entry", help="roundabout: east | north | west | south (default south)")
+    pl.add_argument("--exit", help="roundabout: east | north | west | south (default north)")
+    pl.add_argument("--side", choices=["right", "left"],
+                    help="roundabout: traffic side, right circulates counter-clockwise, left "
+                         "clockwise (default right)")
+    pl.add_argument("--lane", choices=["inner", "outer"],
+                    help="roundabout: ring lane (default inner)")
+    pl.add_argument("--margin", type=_non_negative_float("--margin"), default=0.5,
+                    help="clearance beyond the robot's half-width, m (default 0.5)")
+    pl.add_argument("--start", type=_point("--start"),
+                    help="X,Y in metres (default: the map's; roundabout: the entry lane)")
+    pl.add_argument("--goal", type=_point("--goal"),
+                    help="X,Y in metres (default: the map's; roundabout: the exit lane)")
 
     rp = sub.add_parser("replay", help="open a .rrd recording in the rerun viewer")
     rp.add_argument("file")
@@ -319,19 +346,36 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def _cmd_plan(a: argparse.Namespace) -> int:
-    from wmr_mj.environment.roundabout import Roundabout
-    from wmr_mj.planning.laser_simulator import PlannerConfig, plan
+    from wmr_mj.environment.maps import load_map, roundabout_map
     from wmr_mj.planning.plan_files import write_plan
+    from wmr_mj.planning.planner import plan
 
-    out = Path(a.out) if a.out else DEFAULT_OUT / "plan-roundabout"
+    road_flags = {k: getattr(a, k) for k in ("entry", "exit", "side", "lane")
+                  if getattr(a, k) is not None}
+    if a.what == "roundabout":
+        m = roundabout_map(**road_flags)
+    else:
+        if road_flags:
+            k = next(iter(road_flags))
+            raise InputError(f"--{k}", road_flags[k], "only with the roundabout map")
+        m = load_map(a.what, "MAP")
+    stem = m.name if m.name != "map" else Path(a.what).stem
+    out = Path(a.out) if a.out else DEFAULT_OUT / f"plan-{stem}"
     check_out_dir(out, files=("path.csv", "plan.json", "plan.png"))
-    env = Roundabout(side=a.side)
-    result = plan(env, a.entry, a.exit, PlannerConfig(lane=a.lane, margin=a.margin),
-                  start=a.start, goal=a.goal)
-    write_plan(result, env, result.grid, out)
-    print(f"planned {a.entry} -> {a.exit} ({a.side}-hand traffic, {result.rule['circulation']}): "
-          f"{result.length:.1f} m, {len(result.nodes)} nodes, min clearance "
-          f"{result.min_clearance:.2f} m -> {out}")
+    try:
+        result = plan(m, a.start, a.goal, a.margin, start_key="--start", goal_key="--goal")
+    except PlanningError as e:
+        if e.plan is not None:
+            write_plan(e.plan, m, e.plan.grid, out, path_csv=False)
+        print(f"wmr-mj: {e} (plan.png shows how far the search got: {out / 'plan.png'})",
+              file=sys.stderr)
+        return 1
+    write_plan(result, m, result.grid, out)
+    what = (f"{result.entry} -> {result.exit} ({result.rule['side']}-hand traffic, "
+            f"{result.rule['circulation']})" if result.rule else f"on {stem}")
+    print(f"planned {what}: {result.length:.1f} m, {len(result.nodes)} nodes, min clearance "
+          f"{result.min_clearance:.2f} m (required {result.required_clearance:.2f}) in "
+          f"{result.planning_time:.2f} s -> {out}")
     return 0
 
 
@@ -371,6 +415,9 @@ def main(argv: list[str] | None = None) -> int:
                     "plan": _cmd_plan,
                     "replay": _cmd_replay}
         return commands[args.command](args)
+    except PlanningError as e:  # a sound request whose goal the planner cannot reach
+        print(f"wmr-mj: {e}", file=sys.stderr)
+        return 1
     except InputError as e:
         print(f"wmr-mj: {e}", file=sys.stderr)
         return 2

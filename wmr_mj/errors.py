@@ -65,6 +65,11 @@ MAX_SCHEDULER_TIMEOUT = 60.0
 MAX_RUNS = 10_000
 """Runs of a sweep (combinations x repeats), counted before any is expanded; `--max-runs N`
 raises it."""
+MAX_GRID_CELLS = 4_000_000
+"""Cells of a map's occupancy grid ((x_max - x_min) / resolution x (y_max - y_min) /
+resolution): the planner keeps a few arrays of its size (about 40 MB at this bound)."""
+MAX_MAP_OBSTACLES = 10_000
+"""Boxes and cylinders of a map, mapped and unmapped together."""
 
 
 def is_number(value: Any) -> bool:
@@ -86,6 +91,22 @@ def check_magnitude(field: str, value: Any, bound: float = MAX_MAGNITUDE) -> Non
     """Raise InputError unless value is a finite number within ±bound."""
     if not within(value, bound):
         raise InputError(field, value, f"a finite number within ±{bound:g}")
+
+
+class PlanningError(InputError):
+    """A goal the planner cannot reach: one line, exit status 1 (the map and the request are
+    sound; the search found no way there with the margin). `plan` holds how far it got.
+
+    An InputError too, so that code written before the distinction still catches it.
+    """
+
+    def __init__(self, field: str, value: Any, reason: str, plan: Any = None) -> None:
+        super().__init__(field, value, reason)
+        self.reason = reason
+        self.plan = plan
+
+    def __str__(self) -> str:
+        return f"{self.field} {self.value!r}: {self.reason}"
 
 
 class OutputError(Exception):

@@ -305,7 +305,10 @@ def _loaded_tags(entry: Entry) -> frozenset[str]:
 CONTROLLERS = Registry("controller", "wmr_mj.controllers", "controller.name",
                        reserved=("params", "dt"))
 # Trajectories: factory(timing: Timing, **options) -> a Reference (trajectories/registry.py).
-TRAJECTORIES = Registry("trajectory", "wmr_mj.trajectories", "trajectory.name", positional=1)
+# A factory that takes the keyword `environment` also receives the scenario's [environment] table
+# (the planned path plans through its map).
+TRAJECTORIES = Registry("trajectory", "wmr_mj.trajectories", "trajectory.name",
+                        reserved=("environment",), positional=1)
 # Disturbances: factory(t: ndarray, *, params: RobotParams, dt: float, **options) -> the
 # (len(t), 2) torques [right, left] in N m (wmr_mj/disturbances.py).
 DISTURBANCES = Registry("disturbance", "wmr_mj.disturbances", "disturbance.name",
@@ -435,6 +438,8 @@ for _name, _target in (("circle", "wmr_mj.trajectories.circle:Circle"),
                        ("leaf", "wmr_mj.trajectories.leaf:Leaf"),
                        ("roundabout", "wmr_mj.environment.registry:roundabout_reference")):
     TRAJECTORIES.register(_name, _target, tags=("paper",), origin=BUILT_IN)
+TRAJECTORIES.register("planned", "wmr_mj.environment.registry:planned_reference",
+                      origin=BUILT_IN)
 for _name in ("none", "paper", "feasible"):
     DISTURBANCES.register(_name, f"wmr_mj.disturbances:{_name}", tags=("paper",),
                           origin=BUILT_IN)

@@ -63,7 +63,8 @@ def defaults() -> dict[str, Any]:
         "sensors": dict(SENSOR_DEFAULTS),
         "robot": {"preset": "paper"},
         "divergence": {"max_error": 1e9},
-        # auto: the roundabout's roads for the roundabout trajectory, nothing otherwise
+        # auto: the roundabout's roads for the roundabout and planned trajectories, nothing
+        # otherwise; or a built-in map (roundabout, factory), or name = "map" with its shapes
         "environment": {"name": "auto"},
         # Rate of the rows written to timeseries.npz, Hz (0: every control step). Metrics, the
         # video and run.rrd are made from the full-rate log whatever this is.
@@ -74,7 +75,8 @@ def defaults() -> dict[str, Any]:
 # Tables whose keys are checked by the module that owns them, not against DEFAULTS, and the
 # tables within them: a key they do not have yet is taken as it is (a key they have is merged,
 # a nested table too).
-_OPEN_TABLES = {"trajectory", "robot", "controller", "disturbance", "controller.inertia"}
+_OPEN_TABLES = {"trajectory", "robot", "controller", "disturbance", "controller.inertia",
+                "environment"}
 # Tables named by a registry entry: a table that names another entry starts from that entry's
 # defaults (trajectories always; controllers and disturbances where the new entry's defaults
 # differ from the old one's, so that pd, afc and pd-afc share their gains, and none, paper and
@@ -267,7 +269,10 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
         else:
             _number(sc, f"sensors.{k}")
     _number(sc, "divergence.max_error", 0.0, hi=MAX_DIVERGENCE_ERROR)
-    _choice(sc["environment"]["name"], "environment.name", ("auto", "none", "roundabout"))
+    from wmr_mj.environment.maps import BUILTIN_MAPS
+
+    _choice(sc["environment"].get("name"), "environment.name",
+            ("auto", "none", *BUILTIN_MAPS, "map"))
     _number(sc, "output.timeseries_hz", 0.0, lo_open=False,
             note=" (Hz of the rows written to timeseries.npz; 0 = every control step)")
     traj = sc["trajectory"]

@@ -316,7 +316,7 @@ def _check_builders(tasks: Sequence[Task]) -> None:
         if key in seen:
             continue
         seen.add(key)
-        make_reference(sc["trajectory"])
+        make_reference(sc["trajectory"], sc["environment"])
         make_environment(sc)
 
 

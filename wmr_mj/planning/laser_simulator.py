@@ -23,7 +23,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy import ndimage
@@ -73,6 +73,14 @@ class PlannerConfig:
     """Cell size of the occupancy grid built when `plan` gets none."""
     allow_u_turn: bool = False
     """Allow exit == entry (a U-turn all the way round the island)."""
+    max_time: float = 10.0
+    """Wall-clock seconds of search before the goal counts as unreachable (a bound, never reached
+    by a plan that succeeds: within it the search is deterministic)."""
+    clearance_weight: float = 0.3
+    """Weight, off the road rules, of the clearance beyond the required one (capped at
+    `clearance_cap`) against progress: keeps the path off the obstacles' faces."""
+    clearance_cap: float = 1.0
+    """Clearance beyond the required one (m) past which more counts for nothing."""
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -86,9 +94,11 @@ class PlannerConfig:
                 raise InputError(f"planner.{name}", v, "a finite number >= 0")
 
         for name in ("fov", "max_range", "step", "robot_half_width", "lookahead", "exit_lead",
-                     "arrive_radius", "waypoint_spacing", "resolution"):
+                     "arrive_radius", "waypoint_spacing", "resolution", "max_time",
+                     "clearance_cap"):
             positive(name)
-        for name in ("margin", "max_turn", "lane_weight", "turn_weight", "smoothing"):
+        for name in ("margin", "max_turn", "lane_weight", "turn_weight", "smoothing",
+                     "clearance_weight"):
             non_negative(name)
         if not (isinstance(self.n_rays, int) and self.n_rays >= 3):
             raise InputError("planner.n_rays", self.n_rays, "an integer >= 3")
@@ -142,6 +152,12 @@ class Plan:
     planning_time: float = 0.0
     """Wall-clock seconds spent in `plan`, grid building included."""
     grid: Grid | None = field(default=None, repr=False)
+    map_name: str = "roundabout"
+    margin: float = 0.5
+    reached: bool = True
+    """False for the partial plan of a search that stopped short of the goal."""
+    iterations: int = 0
+    """Nodes the search placed (laser scans cast)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -154,49 +170,37 @@ def cast_rays(grid: Grid, origin: np.ndarray, angles: np.ndarray,
 
     Returns (ranges, hit): the distance to the first occupied cell along each ray (the point
     where the ray enters it), capped at `max_range`, and whether an occupied cell was met within
-    range. The grid walk is Amanatides–Woo, vectorised over the rays: at every iteration each
-    ray crosses into the neighbouring cell through whichever cell wall it reaches first.
+    range. Off the map counts as occupied. Exact grid traversal (the cells of Amanatides–Woo),
+    all rays and all cells at once: every crossing of a vertical or horizontal cell wall within
+    range, sorted along each ray, starts the next cell, identified at the midpoint to the
+    crossing after it.
     """
-    angles = np.asarray(angles, dtype=float)
+    angles = np.asarray(angles, dtype=float).reshape(-1)
     res = grid.resolution
-    o = (np.asarray(origin, dtype=float) - np.asarray(grid.origin)) / res  # in cell units
-    dx, dy = np.cos(angles), np.sin(angles)
-    ix = np.full(angles.shape, math.floor(o[0]), dtype=np.int64)
-    iy = np.full(angles.shape, math.floor(o[1]), dtype=np.int64)
-    step_x = np.where(dx >= 0, 1, -1)
-    step_y = np.where(dy >= 0, 1, -1)
-    with np.errstate(divide="ignore"):
-        t_delta_x = np.where(dx != 0, 1.0 / np.abs(dx), np.inf)
-        t_delta_y = np.where(dy != 0, 1.0 / np.abs(dy), np.inf)
-        # Ray parameter (cells) at which the first vertical / horizontal cell wall is crossed.
-        t_max_x = np.where(dx != 0, (ix + (step_x > 0) - o[0]) / np.where(dx != 0, dx, 1), np.inf)
-        t_max_y = np.where(dy != 0, (iy + (step_y > 0) - o[1]) / np.where(dy != 0, dy, 1), np.inf)
-    t_enter = np.zeros(angles.shape)  # ray parameter at which the current cell was entered
+    o = (np.asarray(origin, dtype=float).reshape(2) - np.asarray(grid.origin)) / res
+    dx, dy = np.cos(angles)[:, None], np.sin(angles)[:, None]
     limit = max_range / res
+    k = np.arange(1, math.ceil(limit) + 3, dtype=float)[None, :]
+    fx, fy = math.floor(o[0]), math.floor(o[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(dx > 0, (fx + k - o[0]) / dx,
+                      np.where(dx < 0, (fx + 1 - k - o[0]) / dx, np.inf))
+        ty = np.where(dy > 0, (fy + k - o[1]) / dy,
+                      np.where(dy < 0, (fy + 1 - k - o[1]) / dy, np.inf))
+    t = np.sort(np.concatenate([np.zeros((len(angles), 1)), tx, ty], axis=1), axis=1)
+    t_next = np.concatenate([t[:, 1:], np.full((len(angles), 1), np.inf)], axis=1)
+    t_mid = np.where(np.isfinite(t_next), 0.5 * (t + t_next), t + 0.5)
+    t_mid = np.minimum(t_mid, limit + 2.0)  # beyond the range only the mask below matters
+    ix = np.floor(o[0] + t_mid * dx).astype(np.int64)
+    iy = np.floor(o[1] + t_mid * dy).astype(np.int64)
     ny, nx = grid.shape
-    ranges = np.full(angles.shape, max_range)
-    hit = np.zeros(angles.shape, dtype=bool)
-    active = np.ones(angles.shape, dtype=bool)
-    while active.any():
-        a = np.flatnonzero(active)
-        off_map = (ix[a] < 0) | (ix[a] >= nx) | (iy[a] < 0) | (iy[a] >= ny)
-        occ = off_map.copy()
-        on = ~off_map
-        occ[on] = grid.occupied[iy[a[on]], ix[a[on]]]
-        stop_hit = occ & (t_enter[a] <= limit)
-        ranges[a[stop_hit]] = t_enter[a[stop_hit]] * res
-        hit[a[stop_hit]] = True
-        active[a[occ | (t_enter[a] > limit)]] = False
-        # Advance the rays still flying into their next cell.
-        a = np.flatnonzero(active)
-        go_x = t_max_x[a] < t_max_y[a]
-        ax, ay = a[go_x], a[~go_x]
-        t_enter[ax] = t_max_x[ax]
-        ix[ax] += step_x[ax]
-        t_max_x[ax] += t_delta_x[ax]
-        t_enter[ay] = t_max_y[ay]
-        iy[ay] += step_y[ay]
-        t_max_y[ay] += t_delta_y[ay]
+    on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+    occ = np.ones(t.shape, dtype=bool)
+    occ[on] = grid.occupied[iy[on], ix[on]]
+    stop = occ & (t <= limit)
+    hit = stop.any(axis=1)
+    first = np.argmax(stop, axis=1)
+    ranges = np.where(hit, t[np.arange(len(angles)), first] * res, max_range)
     return ranges, hit
 
 
@@ -246,6 +250,7 @@ class _Route:
         self.depart_after = total - cfg.exit_lead / self.r_lane
         self.leg = "approach"
         self.turned = 0.0  # legal angle turned so far, round the island
+        self.clearance_weight = 0.0  # the lanes keep the path off the curbs
 
     def angular_progress(self, p: np.ndarray, c: np.ndarray) -> np.ndarray:
         """Angle (rad) turned round the island from p to each c, positive in the legal sense."""
@@ -325,7 +330,12 @@ def plan(env: Roundabout, entry_arm: int | str = "south", exit_arm: int | str = 
     _check_connected(grid, start_xy, goal_xy, required)
 
     route = _Route(env, entry, exit_, cfg, start_xy, goal_xy)
-    nodes, legs, rays = _explore(grid, route, cfg, start_xy, goal_xy, -env.arm_frame(entry)[0])
+    try:
+        nodes, legs, rays = _explore(grid, route, cfg, start_xy, goal_xy,
+                                     -env.arm_frame(entry)[0], t0)
+    except SearchStopped as e:
+        raise InputError("goal", _shown(goal_xy), f"a goal the planner can reach; {e.reason}"
+                         ) from None
     path = _smooth(nodes, grid, env, cfg)
     return Plan(
         nodes=nodes, rays=rays, path_xy=path, start=start_xy, goal=goal_xy, rule=env.rule,
@@ -335,10 +345,25 @@ def plan(env: Roundabout, entry_arm: int | str = "south", exit_arm: int | str = 
         planning_time=time.perf_counter() - t0, grid=grid)
 
 
-def _explore(grid: Grid, route: _Route, cfg: PlannerConfig, start: np.ndarray, goal: np.ndarray,
-             heading0: np.ndarray
+class SearchStopped(Exception):
+    """The search stopped short of the goal: why, and the nodes and rays placed so far."""
+
+    def __init__(self, reason: str, nodes: list[np.ndarray], legs: list[str],
+                 rays: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        super().__init__(reason)
+        self.reason, self.nodes, self.legs, self.rays = reason, np.array(nodes), legs, rays
+
+
+def _explore(grid: Grid, route: Any, cfg: PlannerConfig, start: np.ndarray, goal: np.ndarray,
+             heading0: np.ndarray, t0: float | None = None
              ) -> tuple[np.ndarray, list[str], list[tuple[np.ndarray, np.ndarray]]]:
-    """Place nodes from start to goal, one laser scan per node (steps 1–4 of the module doc)."""
+    """Place nodes from start to goal, one laser scan per node (steps 1–4 of the module doc).
+
+    `route` is the rule: a road-rules `_Route`, or any object with the same `leg`, `legal`,
+    `progress`, `lane_error`, `advance` and `clearance_weight`. Raises SearchStopped when no
+    candidate is admissible, or at `max_iterations` nodes or `max_time` seconds from `t0`.
+    """
+    t0 = time.perf_counter() if t0 is None else t0
     required = cfg.required_clearance
     offsets = scan_offsets(cfg)
     steerable = np.abs(offsets) <= cfg.max_turn + 1e-12  # rays that may carry a candidate
@@ -372,17 +397,23 @@ def _explore(grid: Grid, route: _Route, cfg: PlannerConfig, start: np.ndarray, g
         progress = route.progress(p, cand)
         admissible &= progress > 1e-6 * cfg.step  # every node must advance along the route
         if not admissible.any():
-            raise InputError(
-                "goal", _shown(goal),
-                f"a goal the planner can reach; no admissible candidate at node {len(nodes) - 1} "
+            raise SearchStopped(
+                f"no admissible candidate at node {len(nodes) - 1} "
                 f"({p[0]:.2f}, {p[1]:.2f}) in leg '{route.leg}': every ray within "
                 f"±{math.degrees(cfg.max_turn):.0f}° is blocked, short of "
-                f"{required:.2f} m clearance, against the circulation or without progress")
+                f"{required:.2f} m clearance, against the circulation or without progress",
+                nodes, legs, rays)
 
         # 3. The road rule chooses: progress, minus look-ahead lane error, minus the turn.
         ahead = _extrapolate(cand, angles[along_ray], offsets[along_ray] / cfg.step,
                              cfg.lookahead)
         score = (progress - cfg.lane_weight * route.lane_error(ahead) - cfg.turn_weight * turn)
+        if route.clearance_weight > 0:
+            clear = grid.clearance(cand)
+            if len(hits):
+                clear = np.minimum(clear, _min_distance(cand, hits))
+            score = score + route.clearance_weight * np.clip(clear - required, 0.0,
+                                                             cfg.clearance_cap)
         best = int(np.argmax(np.where(admissible, score, -np.inf)))
         p_new = cand[best]
         heading = math.atan2(cand_dirs[best, 1], cand_dirs[best, 0])
@@ -390,11 +421,15 @@ def _explore(grid: Grid, route: _Route, cfg: PlannerConfig, start: np.ndarray, g
         p = p_new
         nodes.append(p.copy())
         legs.append(route.leg)
-    raise InputError(
-        "goal", _shown(goal),
+        if time.perf_counter() - t0 > cfg.max_time:
+            raise SearchStopped(
+                f"no path within max_time={cfg.max_time:g} s of search; stopped at "
+                f"({p[0]:.2f}, {p[1]:.2f}), {np.linalg.norm(goal - p):.2f} m from the goal",
+                nodes, legs, rays)
+    raise SearchStopped(
         f"a goal reachable within max_iterations={cfg.max_iterations} nodes; stopped at "
         f"({p[0]:.2f}, {p[1]:.2f}) in leg '{route.leg}', {np.linalg.norm(goal - p):.2f} m "
-        "from the goal")
+        "from the goal", nodes, legs, rays)
 
 
 def _extrapolate(points: np.ndarray, headings: np.ndarray, curvature: np.ndarray,

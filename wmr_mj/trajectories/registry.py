@@ -78,8 +78,12 @@ def timing_of(spec: Mapping[str, Any]) -> Timing | None:
     return Timing(period=period, speed=speed) if period > 0 or speed > 0 else None
 
 
-def make_reference(spec: Mapping[str, Any]) -> Reference:
-    """Build the reference described by a scenario's trajectory table (see module doc)."""
+def make_reference(spec: Mapping[str, Any],
+                   environment: Mapping[str, Any] | None = None) -> Reference:
+    """Build the reference described by a scenario's trajectory table (see module doc).
+
+    `environment`, the scenario's [environment] table, goes to a factory that takes it (the
+    planned path)."""
     if not isinstance(spec, Mapping):
         raise InputError("trajectory", spec, "a table with a 'name' key")
     name = spec.get("name")
@@ -110,6 +114,8 @@ def make_reference(spec: Mapping[str, Any]) -> Reference:
     missing = [k for k in entry.required if k not in options]
     if missing:
         raise InputError(f"trajectory.{missing[0]}", None, f"a value (required by {name})")
+    if entry.accepts("environment"):
+        options["environment"] = environment
     return entry.factory(given or default_timing(name), **options)
 
 
