@@ -39,6 +39,9 @@ a neighbour's burst of load slows both sides of a ratio alike.
    the same scenario with the sampled loop, per step, on each plant. The bench scenario without
    its sensor noise (the algebraic loop reads the plant's response, not the sensors, and refuses
    noise), on both sides.
+8. a plan on the factory map: `wmr_mj.planning.planner.plan` on a fresh `builtin_map("factory")`
+   (its grid built, then the search and smoothing), wall-clock seconds, the median of a few
+   rounds. A time, not a ratio: the target is one.
 """
 
 from __future__ import annotations
@@ -90,6 +93,7 @@ TARGETS = {
     "video_over_renderer": ("<=", 1.5),
     "algebraic_over_sampled_analytic": ("<=", 1.5),
     "algebraic_over_sampled_mujoco": ("<=", 3.0),
+    "plan_factory_s": ("<", 2.0),
 }
 
 
@@ -401,6 +405,21 @@ def measure_video(seconds: float, width: int = 640, height: int = 480) -> dict[s
     }
 
 
+def measure_plan(rounds: int) -> dict[str, Any]:
+    from wmr_mj.environment.maps import builtin_map
+    from wmr_mj.planning.planner import plan
+
+    walls, cpus = [], []
+    for _ in range(rounds):
+        w0, c0 = time.perf_counter(), time.thread_time()
+        p = plan(builtin_map("factory"))
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.thread_time() - c0)
+    return {"plan_factory_s": statistics.median(walls), "plan_factory_cpu_s":
+            statistics.median(cpus), "nodes": len(p.nodes), "length_m": p.length,
+            "what": "plan on the factory map, grid built, median of the rounds (wall s)"}
+
+
 # --- the table ---------------------------------------------------------------------------------
 
 def _verdict(key: str, value: float) -> bool:
@@ -436,6 +455,11 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
           f"{alg[f'{plant}_algebraic_us_per_step']:.2f} us vs "
           f"{alg[f'{plant}_sampled_us_per_step']:.2f} us per step")
          for plant in ("analytic", "mujoco")]
+    if "plan" in results:
+        pl = results["plan"]
+        rows.append(("plan on the factory map (s)", "plan_factory_s", pl["plan_factory_s"],
+                     f"CPU {pl['plan_factory_cpu_s']:.2f} s, {pl['nodes']} nodes, "
+                     f"{pl['length_m']:.1f} m"))
     lines = [f"{'figure':36} {'measured':>9} {'target':>8}  {'':4}  detail"]
     summary = {}
     for name, key, value, detail in rows:
@@ -449,8 +473,8 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
                      f"{'pass' if ok else 'FAIL':4}  {detail}")
     lines.append("")
     lines += [f"{key}: {results[key]['what']}"
-              for key in ("loop", "run", "parallel", "video", "algebraic")
-              if "what" in results[key]]
+              for key in ("loop", "run", "parallel", "video", "algebraic", "plan")
+              if key in results and "what" in results[key]]
     return "\n".join(lines), summary
 
 
@@ -473,7 +497,8 @@ def main(argv: list[str] | None = None) -> int:
              ("loop", lambda: measure_loop(plan["rounds"], plan["steps"])),
              ("video", lambda: measure_video(plan["video_s"])),
              ("algebraic", lambda: measure_algebraic(plan["rounds"], plan["steps"])),
-             ("parallel", lambda: measure_parallel(plan["matrix_s"]))]
+             ("parallel", lambda: measure_parallel(plan["matrix_s"])),
+             ("plan", lambda: measure_plan(3 if a.quick else 5))]
     for key, fn in steps:
         t0 = time.perf_counter()
         print(f"bench: {key} ...", file=sys.stderr, flush=True)

@@ -359,7 +359,7 @@ def _cmd_plan(a: argparse.Namespace) -> int:
             k = next(iter(road_flags))
             raise InputError(f"--{k}", road_flags[k], "only with the roundabout map")
         m = load_map(a.what, "MAP")
-    stem = m.name if m.name != "map" else Path(a.what).stem
+    stem = m.name
     out = Path(a.out) if a.out else DEFAULT_OUT / f"plan-{stem}"
     check_out_dir(out, files=("path.csv", "plan.json", "plan.png"))
     try:

@@ -461,7 +461,8 @@ def load_map(what: str, key: str = "MAP") -> Map:
     if not isinstance(table, Mapping):
         raise InputError(f"{what}: environment", table,
                          'an [environment] table with name = "map" (or a built-in map\'s name)')
-    return map_from_environment(table)
+    m = map_from_environment(table)
+    return replace(m, name=path.stem) if m.name == "map" else m
 
 
 def map_from_environment(table: Mapping[str, Any]) -> Map:

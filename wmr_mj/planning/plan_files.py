@@ -115,7 +115,7 @@ def _figure(plan: Plan, m: Map, grid: Grid, path: Path) -> None:
         head = (f"{plan.entry} arm → {plan.exit} arm, {plan.lane} lane; "
                 f"{plan.rule['side']}-hand traffic, {plan.rule['circulation']} circulation")
     else:
-        head = f"map {plan.map_name}, no road rules"
+        head = f"map '{plan.map_name}', no road rules"
     state = (f"min clearance {plan.min_clearance:.2f} m" if plan.reached
              else "goal NOT reached with this margin")
     ax.set_title(f"Laser-simulator plan: {head}\n{state} (required "
