@@ -186,3 +186,23 @@ def test_mujoco_follows_the_planned_path_without_collision(tmp_path) -> None:
     m = r["metrics"]
     assert r["status"] == "ok", r
     assert m["collisions"] == 0 and m["min_clearance"] > 0.2
+
+
+def test_a_run_on_a_bad_map_is_one_line_and_exit_2(tmp_path, capsys) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text(tomli_w.dumps({"trajectory": {"name": "planned"},
+                                "environment": room(goal=[0.0, -1.0])}))
+    assert main(["run", "--config", str(f), "--plant", "analytic", "--duration", "1",
+                 "--no-rerun", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "environment.goal" in err[0] and "inside env/box_00" in err[0]
+
+
+def test_a_run_whose_goal_cannot_be_reached_exits_1(tmp_path, capsys) -> None:
+    f = tmp_path / "tight.toml"
+    f.write_text(tomli_w.dumps({"trajectory": {"name": "planned", "margin": 0.9},
+                                "environment": ROOM}))
+    assert main(["run", "--config", str(f), "--plant", "analytic", "--duration", "1",
+                 "--no-rerun", "--out", str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot be reached with margin 0.9 m" in err[0]

@@ -273,6 +273,10 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
 
     _choice(sc["environment"].get("name"), "environment.name",
             ("auto", "none", *BUILTIN_MAPS, "map"))
+    extra = sorted(k for k in sc["environment"] if k != "name")
+    if extra and sc["environment"]["name"] != "map":
+        raise InputError(f"environment.{extra[0]}", sc["environment"][extra[0]],
+                         'keys beside name only with name = "map" (a map of its own)')
     _number(sc, "output.timeseries_hz", 0.0, lo_open=False,
             note=" (Hz of the rows written to timeseries.npz; 0 = every control step)")
     traj = sc["trajectory"]
