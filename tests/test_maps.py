@@ -206,3 +206,17 @@ def test_a_run_whose_goal_cannot_be_reached_exits_1(tmp_path, capsys) -> None:
                  "--no-rerun", "--out", str(tmp_path / "run")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot be reached with margin 0.9 m" in err[0]
+
+
+def test_shapes_added_to_the_planners_map_mark_the_same_grid_as_a_rebuild(room_map) -> None:
+    from wmr_mj.environment.shapes import Box, Cylinder
+
+    found = [Cylinder("seen/0", (2.0, 1.5), 0.25, 1.0), Box("seen/1", (-1.0, 2.0), (0.3, 0.1),
+                                                            0.4, 1.0)]
+    assert room_map.grid.occupied.any()  # built: the new map's grid is derived from it
+    added = room_map.with_mapped(found)
+    rebuilt = map_from_table({k: v for k, v in ROOM.items() if k != "name"}).with_mapped(found)
+    assert np.array_equal(added.grid.occupied, rebuilt.grid.occupied)
+    assert added.grid.is_occupied([2.0, 1.5])[0] and not room_map.grid.is_occupied([2.0, 1.5])[0]
+    assert added.mapped_distance([[2.0, 1.5]])[0] == 0.0
+    assert len(added.physical()) == len(room_map.physical())  # the scene is unchanged

@@ -137,8 +137,35 @@ class Map:
 
     def with_mapped(self, shapes: Sequence[Obstacle]) -> Map:
         """This map with `shapes` added to the planner's map (not to the scene): what a laser
-        found. Its grid is built afresh."""
-        return replace(self, extra=(*self.extra, *shapes))
+        found. Its grid is this one's with the new shapes' cells marked, only the cells round
+        them evaluated (the same grid a full rebuild gives: occupancy of a union is the union
+        of occupancies)."""
+        out = replace(self, extra=(*self.extra, *shapes))
+        if "grid" in self.__dict__ and shapes:
+            g = self.grid
+            occupied = g.occupied.copy()
+            reach = self._reach
+            ny, nx = occupied.shape
+            for o in shapes:
+                r = (o.radius if isinstance(o, Cylinder) else math.hypot(*o.half_size)) + reach
+                (ix0, iy0), (ix1, iy1) = g.world_to_cell(np.array(
+                    [[o.center[0] - r, o.center[1] - r], [o.center[0] + r, o.center[1] + r]]))
+                ix0, iy0 = max(ix0, 0), max(iy0, 0)
+                ix1, iy1 = min(ix1, nx - 1), min(iy1, ny - 1)
+                if ix1 < ix0 or iy1 < iy0:
+                    continue
+                iy, ix = np.mgrid[iy0:iy1 + 1, ix0:ix1 + 1]
+                pts = g.cell_to_world(np.column_stack([ix.ravel(), iy.ravel()]))
+                near = o.distance(pts) <= reach
+                occupied[iy.ravel()[near], ix.ravel()[near]] = True
+            out.__dict__["grid"] = Grid(g.origin, g.resolution, occupied)
+        return out
+
+    @property
+    def _reach(self) -> float:
+        # The road layer rasterises as roads always were, by cell centres (its curbs are three
+        # cells thick), so that the roundabout's planned route stays what it was.
+        return 0.0 if self.road is not None else self.resolution * math.sqrt(0.5)
 
     # ---- the planner's grid ----------------------------------------------------------------
 
@@ -166,9 +193,7 @@ class Map:
             occupied |= ~self.road.roundabout.on_road(pts)
         idx = np.flatnonzero(~occupied)
         known = [*self.obstacles, *self.extra]
-        # The road layer rasterises as roads always were, by cell centres (its curbs are three
-        # cells thick), so that the roundabout's planned route stays what it was.
-        reach = 0.0 if self.road is not None else res * math.sqrt(0.5)
+        reach = self._reach
         if known:
             occupied[idx] = distances(known, pts[idx]) <= reach
         return Grid((float(x0), float(y0)), float(res), occupied.reshape(ny, nx))

@@ -423,11 +423,13 @@ def _explore(grid: Grid, route: Any, cfg: PlannerConfig, start: np.ndarray, goal
         legs.append(route.leg)
         if time.perf_counter() - t0 > cfg.max_time:
             raise SearchStopped(
-                f"no path within max_time={cfg.max_time:g} s of search; stopped at "
+                f"it searched for max_time={cfg.max_time:g} s without reaching the goal; "
+                f"stopped at "
                 f"({p[0]:.2f}, {p[1]:.2f}), {np.linalg.norm(goal - p):.2f} m from the goal",
                 nodes, legs, rays)
     raise SearchStopped(
-        f"a goal reachable within max_iterations={cfg.max_iterations} nodes; stopped at "
+        f"it placed max_iterations={cfg.max_iterations} nodes without reaching the goal; "
+        f"stopped at "
         f"({p[0]:.2f}, {p[1]:.2f}) in leg '{route.leg}', {np.linalg.norm(goal - p):.2f} m "
         "from the goal", nodes, legs, rays)
 

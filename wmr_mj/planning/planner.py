@@ -221,8 +221,7 @@ def plan(m: Map, start: Sequence[float] | None = None, goal: Sequence[float] | N
     except SearchStopped as e:
         if joined:
             raise PlanningError(goal_key, [round(float(v), 3) for v in g],
-                                f"cannot be reached with margin {margin:g} m: the search "
-                                f"stopped, {e.reason}",
+                                f"cannot be reached with margin {margin:g} m: {e.reason}",
                                 partial(e.nodes, e.rays, e.legs)) from None
         nodes, legs, rays = e.nodes, e.legs, e.rays
     if not joined:
