@@ -11,6 +11,9 @@ metric all read the same numbers:
 - `distance(points)`: exact 2-D distance from points to the nearest of those shapes;
 - `occupancy_grid(resolution)`: the map for the planner, occupied = obstacles + off-road.
 
+The built-in map `roundabout` (wmr_mj/environment/maps.py, `roundabout_map`) is these shapes, with
+the lanes, the circulation and the road surface as its road-rules layer.
+
 Traffic rule: `side` is the side of the road one drives on. Right-hand traffic circulates
 counter-clockwise round the island (seen from above, +z up), left-hand traffic clockwise.
 
