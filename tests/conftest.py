@@ -2,3 +2,41 @@ import os
 
 # Offscreen rendering on a machine with no display (the CI machine): EGL through Mesa.
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+import contextlib  # noqa: E402
+import io  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+def run_cli_in_process(args, cwd=None) -> subprocess.CompletedProcess:
+    """`wmr-mj ARGS` run by wmr_mj.cli.main in this process, its exit status and output captured
+    as a subprocess's would be. Starting an interpreter and importing MuJoCo costs more than most
+    refusals take; tests about the process itself (signals, a real exit status, a fresh install)
+    start one instead."""
+    from wmr_mj.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    sigterm = signal.getsignal(signal.SIGTERM)
+    old = os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as e:  # argparse's refusals and --help
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        os.chdir(old)
+        signal.signal(signal.SIGTERM, sigterm)
+    return subprocess.CompletedProcess(["wmr-mj", *map(str, args)], code, out.getvalue(),
+                                       err.getvalue())
+
+
+@pytest.fixture
+def cli_in_process():
+    return run_cli_in_process

@@ -119,12 +119,12 @@ def hostile_dir(tmp_path_factory) -> Path:
 
 
 @pytest.mark.parametrize("args,needle", HOSTILE, ids=[" ".join(a)[:60] for a, _ in HOSTILE])
-def test_hostile_input_is_one_line_and_exit_2(hostile_dir, args, needle):
+def test_hostile_input_is_one_line_and_exit_2(hostile_dir, cli_in_process, args, needle):
     if "/proc/wmr-mj-x" in args and not Path("/proc").is_dir():
         pytest.skip("no /proc here")
     before = sorted(p.name for p in hostile_dir.iterdir())
     t0 = time.perf_counter()
-    r = _cli(*args, cwd=hostile_dir)
+    r = cli_in_process(args, cwd=hostile_dir)
     wall = time.perf_counter() - t0
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
@@ -133,6 +133,20 @@ def test_hostile_input_is_one_line_and_exit_2(hostile_dir, args, needle):
     # refused before any work: nothing written (recordings/ is every command's default output)
     assert sorted(p.name for p in hostile_dir.iterdir()) == before
     assert wall < 120  # a million-run sweep used to validate for about ten minutes
+
+
+# The same refusals from a real process, for a few of them: the exit status and stderr a shell sees.
+PROCESS_CASES = [HOSTILE[0], HOSTILE[17], next(c for c in HOSTILE if "1000000 runs" in c[1])]
+
+
+@pytest.mark.parametrize("args,needle", PROCESS_CASES,
+                         ids=[" ".join(a)[:60] for a, _ in PROCESS_CASES])
+def test_hostile_input_refused_by_a_real_process(hostile_dir, args, needle):
+    r = _cli(*args, cwd=hostile_dir)
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert "Traceback" not in r.stderr and not r.stdout
 
 
 def test_a_real_recording_has_the_magic_replay_checks(tmp_path):

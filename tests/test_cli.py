@@ -4,15 +4,20 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import run_cli_in_process
 
 from wmr_mj.cli import main
 
 RUN = ["run", "--duration", "1", "--set", "trajectory.period=360"]
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
+def _process(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "wmr_mj.cli", *args], capture_output=True,
                           text=True, timeout=300)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return run_cli_in_process(args)
 
 
 def test_run_writes_the_contract_files(tmp_path):
@@ -103,7 +108,7 @@ def test_malformed_toml_is_refused(tmp_path):
 
 
 def test_validate_json_and_exit_status():
-    r = _cli("validate", "--profile", "straight", "--duration", "5", "--json")
+    r = _process("validate", "--profile", "straight", "--duration", "5", "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert set(doc["plants"]) == {"analytic", "mujoco"}

@@ -6,10 +6,10 @@ import json
 import math
 import re
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from conftest import run_cli_in_process
 
 from wmr_mj.build import build
 from wmr_mj.cli import main
@@ -25,8 +25,7 @@ FACTS = {"collisions"}
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "wmr_mj.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+    return run_cli_in_process(args)
 
 
 def _mujoco_time(reason: str) -> float:

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import run_cli_in_process
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -22,8 +23,8 @@ from wmr_mj.trajectories.spline import WaypointSpline
 PY = [sys.executable, "-m", "wmr_mj.cli"]
 
 
-def _cli(*args: str, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([*PY, *args], capture_output=True, text=True, timeout=300, **kw)
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return run_cli_in_process(args)
 
 
 def _one_line_exit_2(r: subprocess.CompletedProcess, needle: str) -> None:

@@ -2,17 +2,16 @@
 
 import json
 import subprocess
-import sys
 
 import pytest
+from conftest import run_cli_in_process
 
 from wmr_mj.runner import run_scenario
 from wmr_mj.scenario import resolve
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "wmr_mj.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+    return run_cli_in_process(args)
 
 
 def test_pd_afc_drives_the_roundabout_on_mujoco_without_collisions():

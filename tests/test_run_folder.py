@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import run_cli_in_process
 
 from wmr_mj.errors import OutputError
 from wmr_mj.outputs.completeness import check_run, seal
@@ -28,8 +29,8 @@ PAPER = ["paper", "--duration", "1", "--trajectories", "circle", "--disturbances
 RUN = "circle-pd-none-analytic"
 
 
-def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([*PY, *args], capture_output=True, text=True, timeout=timeout)
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return run_cli_in_process(args)
 
 
 def _one_line(r: subprocess.CompletedProcess, code: int, *needles: str) -> str:
