@@ -39,7 +39,10 @@ a neighbour's burst of load slows both sides of a ratio alike.
    the same scenario with the sampled loop, per step, on each plant. The bench scenario without
    its sensor noise (the algebraic loop reads the plant's response, not the sensors, and refuses
    noise), on both sides.
-8. Gymnasium step / bare mj_step: `step` of `gymnasium.make("wmr_mj/Tracking-v0")` on the bench
+8. a plan on the factory map: `wmr_mj.planning.planner.plan` on a fresh `builtin_map("factory")`
+   (its grid built, then the search and smoothing), wall-clock seconds, the median of a few
+   rounds. A time, not a ratio: the target is one.
+9. Gymnasium step / bare mj_step: `step` of `gymnasium.make("wmr_mj/Tracking-v0")` on the bench
    scenario (MuJoCo), given PD-AFC's torques of the same run as its actions (numpy arrays made
    beforehand), against the bare mj_step loop of figure 1 on the environment's model and data
    from the same initial state. For information: the same with Gymnasium's passive checker
@@ -100,11 +103,12 @@ TARGETS = {
     "algebraic_over_sampled_analytic": ("<=", 1.5),
     "algebraic_over_sampled_mujoco": ("<=", 3.0),
     "gym_over_mj_step": ("<=", 2.0),
+    "plan_factory_s": ("<", 2.0),
 }
 
 
 # The cases main() measures, in its order (--only picks among them).
-CASES = ("run", "loop", "video", "algebraic", "parallel", "gym")
+CASES = ("run", "loop", "video", "algebraic", "parallel", "plan", "gym")
 
 
 def scenario(plant: str, duration: float) -> dict[str, Any]:
@@ -474,6 +478,21 @@ def measure_video(seconds: float, width: int = 640, height: int = 480) -> dict[s
     }
 
 
+def measure_plan(rounds: int) -> dict[str, Any]:
+    from wmr_mj.environment.maps import builtin_map
+    from wmr_mj.planning.planner import plan
+
+    walls, cpus = [], []
+    for _ in range(rounds):
+        w0, c0 = time.perf_counter(), time.thread_time()
+        p = plan(builtin_map("factory"))
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.thread_time() - c0)
+    return {"plan_factory_s": statistics.median(walls), "plan_factory_cpu_s":
+            statistics.median(cpus), "nodes": len(p.nodes), "length_m": p.length,
+            "what": "plan on the factory map, grid built, median of the rounds (wall s)"}
+
+
 # --- the table ---------------------------------------------------------------------------------
 
 def _verdict(key: str, value: float) -> bool:
@@ -523,6 +542,11 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
                   f"{alg[f'{plant}_algebraic_us_per_step']:.2f} us vs "
                   f"{alg[f'{plant}_sampled_us_per_step']:.2f} us per step")
                  for plant in ("analytic", "mujoco")]
+    if "plan" in results:
+        pl = results["plan"]
+        rows.append(("plan on the factory map (s)", "plan_factory_s", pl["plan_factory_s"],
+                     f"CPU {pl['plan_factory_cpu_s']:.2f} s, {pl['nodes']} nodes, "
+                     f"{pl['length_m']:.1f} m"))
     if "gym" in results:
         gym = results["gym"]
         rows += [
@@ -578,6 +602,7 @@ def main(argv: list[str] | None = None) -> int:
              ("video", lambda: measure_video(plan["video_s"])),
              ("algebraic", lambda: measure_algebraic(plan["rounds"], plan["steps"])),
              ("parallel", lambda: measure_parallel(plan["matrix_s"])),
+             ("plan", lambda: measure_plan(3 if a.quick else 5)),
              ("gym", lambda: measure_gym(plan["rounds"], plan["steps"]))]
     if a.only:
         only = a.only.split(",")
