@@ -118,6 +118,8 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                 "python_loop_over_mj_step": 1.9,
                 "gym_us_per_step": 12.0, "gym_checked_us_per_step": 12.5,
                 "bare_mj_step_us_per_step": 6.9},
+        "plan": {"plan_factory_s": 0.9, "plan_factory_cpu_s": 0.8, "nodes": 50,
+                 "length_m": 25.0},
     })
     assert set(summary) == set(bench.TARGETS)
     assert summary["output_over_loop"]["pass"] is False and "FAIL" in text
