@@ -16,6 +16,7 @@ import numpy as np
 from wmr_mj.disturbances import disturbance_table
 from wmr_mj.environment.registry import make_environment
 from wmr_mj.errors import InputError
+from wmr_mj.laser import laser_spec
 from wmr_mj.params import RobotParams, robot_params
 from wmr_mj.registry import CONTROLLERS
 from wmr_mj.sensors import Sensors
@@ -36,6 +37,7 @@ class RunParts:
     sensors: Sensors
     environment: Any | None
     n: int
+    laser: Any | None = None  # a LaserSpec (wmr_mj/laser.py) where sensors.laser is on
 
 
 def initial_state(ref_row: np.ndarray, p: RobotParams) -> tuple[float, float, float, float, float]:
@@ -91,10 +93,11 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
             k = int(np.argmax(bad))
             raise InputError(key, sc[key], f"options whose table is finite at every step "
                              f"(it is not at t = {k * dt:g} s)")
+    laser = laser_spec(sc["sensors"], dt)
     if sc["plant"] == "mujoco":
         from wmr_mj.plants.mujoco_plant import MujocoPlant
 
-        plant = MujocoPlant(params, dt=dt, decorate=env.add_to_spec if env else None)
+        plant = MujocoPlant(params, dt=dt, decorate=_decorate(env, laser, params))
     else:
         from wmr_mj.plants.analytic import AnalyticPlant
 
@@ -104,4 +107,21 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
     plant.reset(*initial_state(ref[0], params))
     _warn_afc_stability(controller, plant)
     sensors = Sensors(sc["sensors"], n, sc["seed"])
-    return RunParts(sc, params, plant, controller, reference, t, ref, dist, sensors, env, n)
+    return RunParts(sc, params, plant, controller, reference, t, ref, dist, sensors, env, n,
+                    laser)
+
+
+def _decorate(env: Any, laser: Any, params: RobotParams) -> Any:
+    """What MuJoCo's scene gets besides the robot: the environment's geoms, the laser's fan."""
+    if env is None and laser is None:
+        return None
+
+    def decorate(spec: Any) -> None:
+        if env is not None:
+            env.add_to_spec(spec)
+        if laser is not None:
+            from wmr_mj.laser import add_to_spec
+
+            add_to_spec(spec, laser, params)
+
+    return decorate

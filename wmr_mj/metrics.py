@@ -107,3 +107,31 @@ def compute_metrics(ts: dict[str, np.ndarray], dt: float, collisions: int = 0,
         e = e[_finite_rows(e)]
         m["disturbance_estimate_rms"] = _rms(e)
     return m
+
+
+def route_metrics(ts: dict[str, np.ndarray], reference: Any, status: str,
+                  laser: Any = None) -> dict[str, Any]:
+    """metrics.json's `replans` (re-planned paths taken up during the run), `goal_distance`
+    (m from P at the end to the goal: where the reference ends, at its period; None for a run
+    that did not finish) and `path_length` (m): `planned`, the reference's length before the
+    run, and `driven`, the length of P's path (None for a run that did not finish), with `laser`
+    the run's LaserRun (wmr_mj/laser_run.py) or None."""
+    p = ts["p"]
+    ok = _finite_rows(p)
+    pts = p[ok]
+    done = status == "ok" and len(pts) > 0
+    goal = getattr(getattr(laser, "replanner", None), "goal", None)
+    if goal is None:
+        period = float(getattr(reference, "period", 0.0) or 0.0)
+        goal = reference.tabulate(np.array([period]))[0, :2]
+    length = getattr(reference, "length", None)
+    out: dict[str, Any] = {
+        "replans": int(laser.replans) if laser is not None else 0,
+        "goal_distance": float(np.hypot(*(pts[-1] - goal))) if done else None,
+        "path_length": {
+            "planned": float(length) if length is not None else None,
+            "driven": float(np.hypot(*np.diff(pts, axis=0).T).sum()) if done else None},
+    }
+    if laser is not None:
+        out["laser"] = laser.summary()
+    return out

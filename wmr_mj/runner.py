@@ -25,7 +25,7 @@ from wmr_mj.divergence import (
 )
 from wmr_mj.errors import OutputError
 from wmr_mj.loop import LoopResult, run_loop
-from wmr_mj.metrics import compute_metrics
+from wmr_mj.metrics import compute_metrics, route_metrics
 from wmr_mj.outputs.completeness import METRICS, RECORDING, SCENARIO, TIMESERIES, VIDEO, seal
 from wmr_mj.outputs.files import (
     atomic_savez,
@@ -133,6 +133,7 @@ class Outcome:
     parts: RunParts | None
     frames: list[tuple[int, np.ndarray]] = field(default_factory=list)
     res: LoopResult | None = None
+    laser: dict[str, Any] | None = None  # scans and re-planned paths (laser_run.LaserRun.record)
 
 
 def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
@@ -198,11 +199,18 @@ def _simulate(sc: dict[str, Any], parts: RunParts, *, video: bool, progress: boo
     def on_frame(k: int) -> None:
         frames.append((k, parts.plant.qpos()))
 
+    laser = None
+    if parts.laser is not None:
+        from wmr_mj.laser_run import LaserRun
+
+        laser = LaserRun(parts)
     t0 = time.perf_counter()
     res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors,
                    parts.n, max_error=float(sc["divergence"]["max_error"]),
                    progress=Progress(label(sc), progress), on_frame=on_frame,
-                   frame_every=frame_every)
+                   frame_every=frame_every,
+                   on_scan=laser.on_scan if laser is not None else None,
+                   scan_every=parts.laser.period if laser is not None else 0)
     wall = time.perf_counter() - t0
     ts = timeseries(res, parts.ref)
     p = parts.params
@@ -232,6 +240,7 @@ def _simulate(sc: dict[str, Any], parts: RunParts, *, video: bool, progress: boo
         "metrics": reported(res.status, metrics),
         **({"before_divergence": before_divergence(ts["t"], metrics)}
            if res.status == "diverged" else {}),
+        **route_metrics(ts, parts.reference, res.status, laser),
         # wall_s is the whole loop, the one-time load of its compiled kernels (compile_s)
         # included: what a user waits for.
         "timing": {"wall_s": wall, "steps": res.steps,
@@ -239,7 +248,7 @@ def _simulate(sc: dict[str, Any], parts: RunParts, *, video: bool, progress: boo
                    "compiled": res.compiled, "compile_s": res.compile_s},
         "provenance": provenance(sc["seed"]),
     }
-    return Outcome(result, ts, parts, frames, res)
+    return Outcome(result, ts, parts, frames, res, laser.record() if laser is not None else None)
 
 
 def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = False,
@@ -275,6 +284,8 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
                 "controller": sc["controller"]["name"],
                 "disturbance": sc["disturbance"]["name"], "plant": sc["plant"],
                 "status": result["status"], "diverged_at": result["diverged_at"]}
+        if outcome.laser is not None:
+            meta["laser"] = outcome.laser
         # From the written rows when the recording's are among them (50 Hz of a 100 Hz
         # file: every other row): the same rows, without record_runs' scans of the full
         # log for its valid end (~25 ms for 360k rows: the log's columns are interleaved, so
@@ -305,13 +316,22 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
         err = np.hypot(*(parts.ref[ks, :2] - ts["p"][ks]).T)
         result["video"] = render_video(
             out / VIDEO, parts.plant.model, ks * parts.plant.dt, qpos,
-            parts.ref[:, :2], ts["p"][ks], err, fps=VIDEO_FPS)
+            parts.ref[:, :2], ts["p"][ks], err, fps=VIDEO_FPS, **_video_laser(outcome))
         try:
             files[VIDEO] = file_digest(out / VIDEO)
         except OSError as e:
             raise OutputError.from_os(out / VIDEO, e, action="read back") from None
     # metrics.json last: it vouches for the files it lists.
     _write_metrics(out, result, files)
+
+
+def _video_laser(outcome: Outcome) -> dict[str, Any]:
+    """render_video's `lines` for a run with a laser: its scans and re-planned paths."""
+    if outcome.laser is None:
+        return {}
+    from wmr_mj.outputs.laser_recording import video_lines
+
+    return {"lines": video_lines(outcome.laser)}
 
 
 def save_run(out: str | Path, outcome: Outcome, *, rerun: bool = True,

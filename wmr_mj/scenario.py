@@ -76,7 +76,7 @@ def defaults() -> dict[str, Any]:
 # tables within them: a key they do not have yet is taken as it is (a key they have is merged,
 # a nested table too).
 _OPEN_TABLES = {"trajectory", "robot", "controller", "disturbance", "controller.inertia",
-                "environment"}
+                "environment", "sensors.laser"}
 # Tables named by a registry entry: a table that names another entry starts from that entry's
 # defaults (trajectories always; controllers and disturbances where the new entry's defaults
 # differ from the old one's, so that pd, afc and pd-afc share their gains, and none, paper and
@@ -263,7 +263,12 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
     disturbance = _check_named(sc, "disturbance", DISTURBANCES)
     if disturbance.check is not None:
         disturbance.check(sc)
+    from wmr_mj.laser import laser_spec, resolved_table
+
+    sc["sensors"]["laser"] = resolved_table(laser_spec(sc["sensors"], float(dt)))
     for k in SENSOR_DEFAULTS:
+        if k == "laser":
+            continue
         if "std" in k:
             _number(sc, f"sensors.{k}", 0.0, lo_open=False)
         else:

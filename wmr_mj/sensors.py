@@ -18,6 +18,8 @@ SENSOR_DEFAULTS: dict[str, Any] = {
     "accel_bias": 0.0,        # rad/s^2
     "torque_noise_std": 0.0,  # N m
     "torque_bias": 0.0,       # N m
+    # The laser range finder (wmr_mj/laser.py): { rays, fov, range, rate }; empty: none.
+    "laser": {},
 }
 
 

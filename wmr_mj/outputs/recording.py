@@ -458,7 +458,14 @@ def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[s
         world_contents = [f"+ {_environment_path(k)}/**" for k in (None, traj) if k in groups_ob]
         world_contents.append(f"+ world/reference/{traj}")
         world_contents += [f"+ {world_path(metas[i])}/**" for i in members]
+        overrides: dict[str, Any] = {}
+        for i in members:
+            if metas[i].get("laser"):
+                from wmr_mj.outputs.laser_recording import latest_only
+
+                overrides.update(latest_only(world_path(metas[i]), TIMELINE))
         world = rrb.Spatial3DView(
+            overrides=overrides or None,
             origin="world", contents=world_contents, name=f"{traj} / {dist}: paths (top view)",
             # The paths grow with the replay: everything from the start up to the time cursor.
             time_ranges=rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
@@ -533,6 +540,10 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
                 _log_reference(rec, traj, log, decimate_to_hz)
                 drawn.add(traj)
             _log_run(rec, meta, log, decimate_to_hz, robot_width)
+            if meta.get("laser"):
+                from wmr_mj.outputs.laser_recording import log_laser
+
+                log_laser(rec, world_path(meta), meta["laser"], TIMELINE)
         try:
             # Encoding only, no I/O: bounded all the same, so that a fault in it cannot hang.
             data = stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT_S)

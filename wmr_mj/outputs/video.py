@@ -39,6 +39,7 @@ import math
 import numbers
 import os
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -101,8 +102,13 @@ def frame_times(duration: float, fps: float = 30.0,
 def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.ndarray,
                  qpos: np.ndarray, ref_xy: np.ndarray, p_xy: np.ndarray, err_pos: np.ndarray, *,
                  width: int = 640, height: int = 480, fps: float = 30.0, camera: str = "chase",
-                 shadows: bool = False, time_compression: float | None = None) -> dict[str, Any]:
+                 shadows: bool = False, time_compression: float | None = None,
+                 lines: Callable[[float], Iterable[tuple[np.ndarray, float, np.ndarray]]]
+                 | None = None) -> dict[str, Any]:
     """Render one frame per row of `qpos` and write them as an H.264 mp4 at `fps`.
+
+    `lines(t)`, where given, names more polylines (xy (n, 2), z, rgba) to draw in the frame of
+    time t (a laser's latest scan, the re-planned paths).
 
     times (k,) are the simulated times of the rows, qpos (k, nq) the configurations, ref_xy (n, 2)
     the reference path of P, p_xy (k, 2) the position of P and err_pos (k,) the position error at
@@ -170,6 +176,8 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
                 render_s += time.perf_counter() - t0
                 _add_polyline(scene, geoms, ref_pts, _Z_REF, _REF_RGBA, line_px)
                 _add_polyline(scene, geoms, trail.points(i), _Z_TRAIL, _TRAIL_RGBA, line_px)
+                for xy, z, rgba in (lines(float(times[i])) if lines is not None else ()):
+                    _add_polyline(scene, geoms, xy, z, rgba, line_px)
                 t0 = time.perf_counter()
                 renderer.render(out=frame)
                 render_s += time.perf_counter() - t0

@@ -1,0 +1,277 @@
+"""The laser range finder of a run: a fan of rays in the chassis' plane, read at `rate` Hz.
+
+On MuJoCo the fan is real: one `rangefinder` sensor per ray, on a site of the chassis whose
+z-axis is the ray (MuJoCo casts a rangefinder along its site's z-axis and reads -1 where it hits
+nothing; `cutoff` clamps a reading to the range). The sites stand above every geom of the robot
+(wheels and chassis top), so a ray never meets the robot; geoms of the chassis body itself are
+excluded by MuJoCo anyway. The sensors are interval sensors: MuJoCo evaluates them only once a
+laser period, not at every control step (their cost would otherwise be paid 1000 times a second).
+
+On the analytic plant the same rays are cast exactly against the environment's shapes (discs and
+yawed rectangles standing on the floor, those taller than the laser's height) from the ideal
+model's pose: the same readings MuJoCo gives, to its ray-casting rounding.
+
+A scan at step k is of the pose at the start of step k (the row k of the log); the loop hands it
+to its reader after step k ran (wmr_mj/loop.py, `on_scan`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from wmr_mj.errors import InputError, is_number
+
+LASER_DEFAULTS: dict[str, Any] = {"rays": 31, "fov": 3.14, "range": 8.0, "rate": 10.0}
+MAX_RAYS = 361
+MAX_RANGE = 100.0  # m
+# The fan stands this far above the highest part of the robot (its wheels' tops).
+_CLEARANCE_Z = 0.05
+_SITE = "laser_{:03d}"
+
+
+@dataclass(frozen=True)
+class LaserSpec:
+    """A resolved `sensors.laser` table: `rays` over `fov` rad centred ahead, out to `range` m,
+    a scan every `period` control steps."""
+
+    rays: int
+    fov: float
+    range: float
+    rate: float
+    period: int
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """Ray angles from the heading (rad), left positive, symmetric about straight ahead."""
+        if self.rays == 1:
+            return np.zeros(1)
+        return np.linspace(-self.fov / 2, self.fov / 2, self.rays)
+
+
+def laser_spec(sensors: dict[str, Any], dt: float) -> LaserSpec | None:
+    """The laser a scenario's `sensors.laser` table describes; None where it is off (absent or
+    empty). Bad keys and values are InputErrors."""
+    table = sensors.get("laser") or {}
+    if not isinstance(table, dict):
+        raise InputError("sensors.laser", table, "a table such as { rays = 31, fov = 3.14, "
+                         "range = 8.0, rate = 10 } (empty or absent: no laser)")
+    if not table:
+        return None
+    for k, v in table.items():
+        if k not in LASER_DEFAULTS:
+            raise InputError(f"sensors.laser.{k}", v, f"a key among {sorted(LASER_DEFAULTS)}")
+    t = {**LASER_DEFAULTS, **table}
+    rays = t["rays"]
+    if not (is_number(rays) and float(rays).is_integer() and 1 <= rays <= MAX_RAYS):
+        raise InputError("sensors.laser.rays", rays, f"an integer 1 ... {MAX_RAYS}")
+    fov = t["fov"]
+    if not (is_number(fov) and 0 < fov <= 2 * math.pi):
+        raise InputError("sensors.laser.fov", fov, "a field of view in rad, 0 < fov <= 2 pi")
+    rng = t["range"]
+    if not (is_number(rng) and 0 < rng <= MAX_RANGE):
+        raise InputError("sensors.laser.range", rng, f"metres, 0 < range <= {MAX_RANGE:g}")
+    rate = t["rate"]
+    if not (is_number(rate) and 0 < rate <= 1.0 / dt):
+        raise InputError("sensors.laser.rate", rate,
+                         f"Hz, 0 < rate <= 1/dt = {1.0 / dt:g} (one scan a control step)")
+    steps = 1.0 / (float(rate) * dt)
+    if abs(steps - round(steps)) > 1e-9 * steps:
+        raise InputError("sensors.laser.rate", rate, f"a rate whose period is a whole number of "
+                         f"control steps of dt={dt:g} s (1/(rate dt) = {steps:.6g})")
+    return LaserSpec(int(rays), float(fov), float(rng), float(rate), int(round(steps)))
+
+
+def resolved_table(spec: LaserSpec | None) -> dict[str, Any]:
+    """The table a resolved scenario records: every key where the laser is on, none if off."""
+    if spec is None:
+        return {}
+    return {"rays": spec.rays, "fov": spec.fov, "range": spec.range, "rate": spec.rate}
+
+
+def mount_height(params: Any) -> float:
+    """Height of the fan above A (the chassis frame, at axle height): above the wheels' tops
+    and the chassis' top face."""
+    return max(float(params.r), float(params.chassis_thickness) / 2) + _CLEARANCE_Z
+
+
+def mount(params: Any) -> tuple[float, float]:
+    """(x ahead of A, z above A) of the fan's origin on the chassis: above P."""
+    return float(params.d), mount_height(params)
+
+
+@dataclass
+class Scan:
+    """One scan: at step `k` (time `t`), from `origin` (x, y) with world ray angles `angles`,
+    the ranges `dist` (m; `range` where nothing was hit) and which rays hit."""
+
+    k: int
+    t: float
+    origin: np.ndarray
+    angles: np.ndarray
+    dist: np.ndarray
+    hit: np.ndarray
+
+    def points(self) -> np.ndarray:
+        """The end of every ray (m, 2): its hit, or the range."""
+        return self.origin + self.dist[:, None] * np.column_stack(
+            [np.cos(self.angles), np.sin(self.angles)])
+
+    def hits(self) -> np.ndarray:
+        """The points where a ray met something (h, 2)."""
+        return self.points()[self.hit]
+
+
+# --------------------------------------------------------------------------------------------
+# MuJoCo: the fan of rangefinders
+
+
+def add_to_spec(spec: Any, laser: LaserSpec, params: Any) -> None:
+    """Mount the fan on the chassis of a spec loaded from wmr.xml: a site per ray, its z-axis
+    along the ray, and a rangefinder on it, evaluated once a laser period."""
+    import mujoco
+
+    chassis = spec.body("chassis")
+    x, z = mount(params)
+    # Just under one period between evaluations: MuJoCo evaluates an interval sensor once its
+    # interval has passed since the last evaluation, and time adds up in floats; the scan reader
+    # sets the last evaluation to the scan's own time (MujocoLaser.read), so no drift builds up.
+    interval = (laser.period - 0.5) * float(spec.option.timestep)
+    to_x = np.array([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])  # z onto x
+    for i, a in enumerate(laser.offsets):
+        turn = np.array([math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)])
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, turn, to_x)
+        chassis.add_site(name=_SITE.format(i), pos=[x, 0.0, z], quat=list(quat),
+                         size=[0.01, 0.0, 0.0], rgba=[1.0, 0.1, 0.1, 0.0], group=4)
+        sensor = spec.add_sensor(name=_SITE.format(i), type=mujoco.mjtSensor.mjSENS_RANGEFINDER,
+                                 objtype=mujoco.mjtObj.mjOBJ_SITE, objname=_SITE.format(i))
+        sensor.intprm[0] = 1 << int(mujoco.mjtRayDataField.mjRAYDATA_DIST)
+        sensor.cutoff = laser.range
+        sensor.interval = [interval, 0.0]
+        sensor.nsample = 1  # an interval sensor keeps its last reading in a history of one
+
+
+class MujocoLaser:
+    """Reads the fan's rangefinders of a MujocoPlant."""
+
+    def __init__(self, plant: Any, laser: LaserSpec) -> None:
+        import mujoco
+
+        m, d = plant.model, plant.data
+        self.laser, self.m, self.d = laser, m, d
+        self._ids = [int(m.sensor(_SITE.format(i)).id) for i in range(laser.rays)]
+        self._adr = np.array([int(m.sensor_adr[i]) for i in self._ids])
+        self._sites = np.array([int(m.site(_SITE.format(i)).id) for i in range(laser.rays)])
+        self._init = mujoco.mj_initSensorHistory
+        self._one = np.zeros((1, 1))
+        self.dt = float(m.opt.timestep)
+
+    def read(self, k: int) -> Scan:
+        """The scan MuJoCo took at step k (its rangefinders and the sites' poses of that step's
+        kinematics), read after step k."""
+        d = self.d
+        raw = d.sensordata[self._adr].copy()
+        origin = d.site_xpos[self._sites[0], :2].copy()
+        # The ray's direction is the site's z-axis: the third column of its rotation matrix.
+        zaxis = d.site_xmat[self._sites].reshape(-1, 3, 3)[:, :, 2]
+        angles = np.arctan2(zaxis[:, 1], zaxis[:, 0])
+        rng = self.laser.range
+        hit = (raw >= 0.0) & (raw < rng)
+        dist = np.where(hit, raw, rng)
+        t = k * self.dt
+        for i, v in zip(self._ids, raw, strict=True):
+            self._one[0, 0] = v
+            self._init(self.m, d, i, None, self._one, t)
+        return Scan(k, t, origin, angles, dist, hit)
+
+
+# --------------------------------------------------------------------------------------------
+# The analytic plant: the same rays, cast exactly on the shapes
+
+
+def shapes_of(environment: Any) -> list[Any]:
+    """The physical shapes of an environment (a map's `physical()`, a roundabout's
+    `obstacles()`), as discs and yawed rectangles with heights."""
+    if environment is None:
+        return []
+    for name in ("physical", "obstacles"):
+        f = getattr(environment, name, None)
+        if callable(f):
+            return list(f())
+    inner = getattr(environment, "roundabout", None) or getattr(environment, "map", None)
+    return shapes_of(inner) if inner is not None else []
+
+
+class ShapeCaster:
+    """Exact ray casting in the plane against shapes standing taller than the laser."""
+
+    def __init__(self, shapes: Sequence[Any], height: float) -> None:
+        tall = [s for s in shapes if float(s.height) > height]
+        cyl = [s for s in tall if hasattr(s, "radius")]
+        box = [s for s in tall if hasattr(s, "half_size")]
+        self.cc = np.array([s.center for s in cyl], float).reshape(-1, 2)
+        self.cr = np.array([s.radius for s in cyl], float)
+        self.bc = np.array([s.center for s in box], float).reshape(-1, 2)
+        self.bh = np.array([s.half_size for s in box], float).reshape(-1, 2)
+        yaw = np.array([s.yaw for s in box], float)
+        self.bcos, self.bsin = np.cos(yaw), np.sin(yaw)
+
+    def cast(self, origin: np.ndarray, angles: np.ndarray, max_range: float) -> np.ndarray:
+        """Distance along each ray to the first shape it meets, inf where none within range."""
+        ux, uy = np.cos(angles)[:, None], np.sin(angles)[:, None]
+        best = np.full(len(angles), np.inf)
+        if len(self.cr):
+            # |o + t u - c|^2 = R^2: t^2 + 2 b t + q = 0, the smaller root ahead of the origin.
+            ox, oy = origin[0] - self.cc[:, 0], origin[1] - self.cc[:, 1]
+            b = ux * ox + uy * oy
+            q = ox * ox + oy * oy - self.cr * self.cr
+            disc = b * b - q
+            with np.errstate(invalid="ignore"):
+                root = np.sqrt(disc)
+            t0, t1 = -b - root, -b + root
+            t = np.where(t0 >= 0, t0, t1)
+            t = np.where((disc >= 0) & (t >= 0), t, np.inf)
+            best = np.minimum(best, t.min(axis=1))
+        if len(self.bh):
+            # Slabs in each box's own frame.
+            dx, dy = origin[0] - self.bc[:, 0], origin[1] - self.bc[:, 1]
+            c, s = self.bcos, self.bsin
+            px, py = c * dx + s * dy, -s * dx + c * dy
+            vx, vy = c * ux + s * uy, -s * ux + c * uy
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ax = (-self.bh[:, 0] - px) / vx, (self.bh[:, 0] - px) / vx
+                ay = (-self.bh[:, 1] - py) / vy, (self.bh[:, 1] - py) / vy
+            # A ray parallel to a slab: inside it for all t, or never.
+            inx = np.abs(px) <= self.bh[:, 0]
+            iny = np.abs(py) <= self.bh[:, 1]
+            lo_x = np.where(vx == 0, np.where(inx, -np.inf, np.inf), np.minimum(*ax))
+            hi_x = np.where(vx == 0, np.where(inx, np.inf, -np.inf), np.maximum(*ax))
+            lo_y = np.where(vy == 0, np.where(iny, -np.inf, np.inf), np.minimum(*ay))
+            hi_y = np.where(vy == 0, np.where(iny, np.inf, -np.inf), np.maximum(*ay))
+            lo, hi = np.maximum(lo_x, lo_y), np.minimum(hi_x, hi_y)
+            t = np.where(lo >= 0, lo, hi)
+            t = np.where((hi >= lo) & (t >= 0), t, np.inf)
+            best = np.minimum(best, t.min(axis=1))
+        return np.where(best <= max_range, best, np.inf)
+
+
+class AnalyticLaser:
+    """The fan on the ideal model: rays from the pose of the log's row k."""
+
+    def __init__(self, laser: LaserSpec, params: Any, environment: Any, dt: float) -> None:
+        self.laser, self.dt = laser, float(dt)
+        self.ahead, z = mount(params)
+        self.caster = ShapeCaster(shapes_of(environment), float(params.r) + z)
+        self.offsets = laser.offsets
+
+    def read(self, k: int, x: float, y: float, phi: float) -> Scan:
+        origin = np.array([x + self.ahead * math.cos(phi), y + self.ahead * math.sin(phi)])
+        angles = phi + self.offsets
+        d = self.caster.cast(origin, angles, self.laser.range)
+        hit = np.isfinite(d) & (d < self.laser.range)
+        return Scan(k, k * self.dt, origin, angles, np.where(hit, d, self.laser.range), hit)

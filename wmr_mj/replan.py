@@ -1,0 +1,162 @@
+"""Re-planning during a run: what the laser saw that the map did not have, and a new path
+around it when it blocks the path ahead.
+
+At every scan (wmr_mj/loop.py calls `on_scan` after the scan's step) the hits that lie off every
+shape the planner knows are new obstacles; they are remembered, a grid cell each. When one of
+them lies within the required clearance (robot half-width + margin) of the reference ahead of
+P (as far as the laser reaches), the planner runs again on the map with every remembered hit
+added to it, from the reference point of the next step towards the goal, leaving along the
+present direction of travel, and the reference from the next step on is replaced by the new
+path, re-timed from the present speed (wmr_mj/retime.py): no jump in position or speed.
+The controller sees nothing of this but its reference.
+
+Re-planning is synchronous: the new reference applies from the step after the scan, so the loop
+never runs on a stale reference for longer than one step of simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from wmr_mj.laser import Scan
+from wmr_mj.retime import Retimed
+from wmr_mj.trajectories.base import PSI, VX, VY, X, Y
+
+# A hit this close to a known shape is that shape (ray casting and the map agree to rounding).
+KNOWN_TOLERANCE = 0.05  # m
+# The reference ahead is checked at points this far apart in time.
+_AHEAD_STRIDE_S = 0.05
+
+
+@dataclass
+class Replanned:
+    """One re-planned path: taken up at step `k` (time `t`), its polyline and why."""
+
+    k: int
+    t: float
+    xy: np.ndarray
+    length: float
+    plan_s: float
+
+
+@dataclass
+class ReplanLog:
+    paths: list[Replanned] = field(default_factory=list)
+    failures: list[tuple[float, str]] = field(default_factory=list)
+    plan_seconds: list[float] = field(default_factory=list)
+
+
+def _plan_with_maps(m: Any, start: np.ndarray, goal: np.ndarray, margin: float,
+                    heading: float) -> np.ndarray:
+    """The laser-simulator planner on map `m` (wmr_mj/planning/planner.py)."""
+    from wmr_mj.planning.planner import plan
+
+    return np.asarray(plan(m, start=start, goal=goal, margin=margin, heading=heading).path_xy,
+                      dtype=float)
+
+
+class Replanner:
+    """Watches the scans of a run on a planned path and re-plans around new obstacles."""
+
+    def __init__(self, env_map: Any, goal: np.ndarray, margin: float, half_width: float,
+                 ref: np.ndarray, dt: float, cruise: float, accel: float,
+                 laser_range: float,
+                 planner: Callable[[Any, np.ndarray, np.ndarray, float, float], np.ndarray]
+                 = _plan_with_maps) -> None:
+        self.map = env_map
+        self.goal = np.asarray(goal, dtype=float)
+        self.margin, self.required = float(margin), float(half_width) + float(margin)
+        self.ref, self.dt = ref, float(dt)
+        self.cruise, self.accel = float(cruise), float(accel)
+        self.range = float(laser_range)
+        self.planner = planner
+        self.known = getattr(env_map, "mapped_distance", None) or env_map.distance
+        self.resolution = float(getattr(env_map, "resolution", 0.1))
+        self.grid = getattr(env_map, "grid", None)
+        self._seen: dict[tuple[int, int], np.ndarray] = {}
+        self.log = ReplanLog()
+        self._stride = max(1, int(round(_AHEAD_STRIDE_S / self.dt)))
+
+    @property
+    def replans(self) -> int:
+        return len(self.log.paths)
+
+    def new_hits(self, scan: Scan) -> np.ndarray:
+        hits = scan.hits()
+        if len(hits) and self.grid is not None:
+            # A hit on a known shape lies in or next to one of the grid's occupied cells: only
+            # the others need the exact distance.
+            hits = hits[self.grid.clearance(hits) > 0.0]
+        if not len(hits):
+            return hits
+        return hits[self.known(hits) > KNOWN_TOLERANCE]
+
+    def _remember(self, hits: np.ndarray) -> None:
+        res = self.resolution
+        for p in hits:
+            self._seen.setdefault((math.floor(p[0] / res), math.floor(p[1] / res)), p)
+
+    def _ahead(self, k: int) -> np.ndarray:
+        """Reference points from step k + 1 on, as far as the laser reaches along the path."""
+        rows = self.ref[k + 1::self._stride, :2]
+        if not len(rows):
+            return rows
+        step = np.linalg.norm(np.diff(rows, axis=0), axis=1)
+        reach = np.concatenate(([0.0], np.cumsum(step)))
+        return rows[reach <= self.range]
+
+    def blocked(self, k: int, hits: np.ndarray) -> bool:
+        ahead = self._ahead(k)
+        if not len(hits) or not len(ahead):
+            return False
+        d = np.linalg.norm(ahead[:, None, :] - hits[None, :, :], axis=2)
+        return bool(d.min() < self.required)
+
+    def __call__(self, scan: Scan) -> None:
+        """Read one scan (taken at step scan.k); re-plan if the path ahead is blocked."""
+        k = scan.k
+        hits = self.new_hits(scan)
+        self._remember(hits)
+        if k + 1 >= len(self.ref) or not self.blocked(k, np.array(list(self._seen.values()))
+                                                       .reshape(-1, 2)):
+            return
+        self._replan(k)
+
+    def _seen_map(self) -> Any:
+        from wmr_mj.environment.shapes import Cylinder
+
+        r = self.resolution / 2
+        shapes = [Cylinder(f"seen/{i}", (float(p[0]), float(p[1])), r, 1.0)
+                  for i, p in enumerate(self._seen.values())]
+        return self.map.with_mapped(shapes)
+
+    def _replan(self, k: int) -> None:
+        row = self.ref[k + 1]
+        start = row[[X, Y]].copy()
+        heading = float(row[PSI])
+        v0 = float(math.hypot(row[VX], row[VY]))
+        t0 = time.perf_counter()
+        try:
+            xy = self.planner(self._seen_map(), start, self.goal, self.margin, heading)
+        except Exception as e:  # noqa: BLE001 - a failed plan keeps the present reference
+            self.log.failures.append((k * self.dt, f"{type(e).__name__}: {e}"))
+            self.log.plan_seconds.append(time.perf_counter() - t0)
+            return
+        # The new path leaves from the take-over point itself.
+        xy = xy[np.linalg.norm(xy - start, axis=1) > 1e-6]
+        path = Retimed(np.vstack([start, xy]), heading, v0, self.cruise, self.accel)
+        n = len(self.ref) - (k + 1)
+        rows = path.tabulate(np.arange(n) * self.dt)
+        # The heading continues the present one's unwrapping.
+        rows[:, PSI] += 2 * math.pi * round((heading - rows[0, PSI]) / (2 * math.pi))
+        self.ref[k + 1:] = rows
+        elapsed = time.perf_counter() - t0
+        self.log.plan_seconds.append(elapsed)
+        self.log.paths.append(Replanned(k + 1, (k + 1) * self.dt, path.xy(), path.length,
+                                        elapsed))
