@@ -97,7 +97,7 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
     if sc["plant"] == "mujoco":
         from wmr_mj.plants.mujoco_plant import MujocoPlant
 
-        plant = MujocoPlant(params, dt=dt, decorate=_decorate(env, laser, params))
+        plant = MujocoPlant(params, dt=dt, decorate=_decorate(env, None, params))
     else:
         from wmr_mj.plants.analytic import AnalyticPlant
 
@@ -112,7 +112,8 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
 
 
 def _decorate(env: Any, laser: Any, params: RobotParams) -> Any:
-    """What MuJoCo's scene gets besides the robot: the environment's geoms, the laser's fan."""
+    """What MuJoCo's scene gets besides the robot: the environment's geoms and, in the laser's
+    twin of the plant's model (wmr_mj/laser.py), the laser's fan."""
     if env is None and laser is None:
         return None
 

@@ -1,18 +1,20 @@
 """The laser range finder of a run: a fan of rays in the chassis' plane, read at `rate` Hz.
 
 On MuJoCo the fan is real: one `rangefinder` sensor per ray, on a site of the chassis whose
-z-axis is the ray (MuJoCo casts a rangefinder along its site's z-axis and reads -1 where it hits
-nothing; `cutoff` clamps a reading to the range). The sites stand above every geom of the robot
-(wheels and chassis top), so a ray never meets the robot; geoms of the chassis body itself are
-excluded by MuJoCo anyway. The sensors are interval sensors: MuJoCo evaluates them only once a
-laser period, not at every control step (their cost would otherwise be paid 1000 times a second).
+z-axis is the ray (MuJoCo casts a rangefinder along its site's z-axis, from the site, and reads
+-1 where it hits nothing; geoms of the site's own body are excluded). The sites stand above every
+geom of the robot (wheels and chassis top), so a ray never meets the robot. The fan lives in a
+twin of the plant's model (the same robot and scene, plus the sites and sensors): the plant's
+model, hence its physics, is the same with the laser as without, and the rangefinders cost
+nothing between scans. At a scan the plant's configuration is copied into the twin and MuJoCo
+evaluates its kinematics and position-stage sensors there.
 
 On the analytic plant the same rays are cast exactly against the environment's shapes (discs and
 yawed rectangles standing on the floor, those taller than the laser's height) from the ideal
-model's pose: the same readings MuJoCo gives, to its ray-casting rounding.
+model's pose: the readings MuJoCo gives, to its ray-casting rounding.
 
-A scan at step k is of the pose at the start of step k (the row k of the log); the loop hands it
-to its reader after step k ran (wmr_mj/loop.py, `on_scan`).
+A scan at step k is of the state step k starts from (time k dt); the loop asks for it before
+step k (wmr_mj/loop.py, `on_scan`).
 """
 
 from __future__ import annotations
@@ -106,24 +108,30 @@ def mount(params: Any) -> tuple[float, float]:
 
 @dataclass
 class Scan:
-    """One scan: at step `k` (time `t`), from `origin` (x, y) with world ray angles `angles`,
-    the ranges `dist` (m; `range` where nothing was hit) and which rays hit."""
+    """One scan: at step `k` (time `t`), from `origin` (x, y), the end of every ray `ends`
+    (m, 2: its hit, or the point at the range), which rays hit, and their ranges `dist` (m; the
+    range where nothing was hit)."""
 
     k: int
     t: float
     origin: np.ndarray
-    angles: np.ndarray
-    dist: np.ndarray
+    ends: np.ndarray
     hit: np.ndarray
+    dist: np.ndarray
+
+    @property
+    def angles(self) -> np.ndarray:
+        """World direction of each ray (rad)."""
+        v = self.ends - self.origin
+        return np.arctan2(v[:, 1], v[:, 0])
 
     def points(self) -> np.ndarray:
         """The end of every ray (m, 2): its hit, or the range."""
-        return self.origin + self.dist[:, None] * np.column_stack(
-            [np.cos(self.angles), np.sin(self.angles)])
+        return self.ends
 
     def hits(self) -> np.ndarray:
         """The points where a ray met something (h, 2)."""
-        return self.points()[self.hit]
+        return self.ends[self.hit]
 
 
 # --------------------------------------------------------------------------------------------
@@ -132,15 +140,11 @@ class Scan:
 
 def add_to_spec(spec: Any, laser: LaserSpec, params: Any) -> None:
     """Mount the fan on the chassis of a spec loaded from wmr.xml: a site per ray, its z-axis
-    along the ray, and a rangefinder on it, evaluated once a laser period."""
+    along the ray, and a rangefinder on it reading the distance."""
     import mujoco
 
     chassis = spec.body("chassis")
     x, z = mount(params)
-    # Just under one period between evaluations: MuJoCo evaluates an interval sensor once its
-    # interval has passed since the last evaluation, and time adds up in floats; the scan reader
-    # sets the last evaluation to the scan's own time (MujocoLaser.read), so no drift builds up.
-    interval = (laser.period - 0.5) * float(spec.option.timestep)
     to_x = np.array([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])  # z onto x
     for i, a in enumerate(laser.offsets):
         turn = np.array([math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)])
@@ -152,42 +156,49 @@ def add_to_spec(spec: Any, laser: LaserSpec, params: Any) -> None:
                                  objtype=mujoco.mjtObj.mjOBJ_SITE, objname=_SITE.format(i))
         sensor.intprm[0] = 1 << int(mujoco.mjtRayDataField.mjRAYDATA_DIST)
         sensor.cutoff = laser.range
-        sensor.interval = [interval, 0.0]
-        sensor.nsample = 1  # an interval sensor keeps its last reading in a history of one
 
 
 class MujocoLaser:
-    """Reads the fan's rangefinders of a MujocoPlant."""
+    """The fan of a MujocoPlant, on its twin model (module doc)."""
 
-    def __init__(self, plant: Any, laser: LaserSpec) -> None:
+    def __init__(self, plant: Any, laser: LaserSpec, decorate: Any) -> None:
         import mujoco
 
-        m, d = plant.model, plant.data
-        self.laser, self.m, self.d = laser, m, d
-        self._ids = [int(m.sensor(_SITE.format(i)).id) for i in range(laser.rays)]
-        self._adr = np.array([int(m.sensor_adr[i]) for i in self._ids])
-        self._sites = np.array([int(m.site(_SITE.format(i)).id) for i in range(laser.rays)])
-        self._init = mujoco.mj_initSensorHistory
-        self._one = np.zeros((1, 1))
-        self.dt = float(m.opt.timestep)
+        from wmr_mj.model import build_model
+
+        self.laser, self.plant = laser, plant
+        m = build_model(plant.params, timestep=plant.dt, decorate=decorate)
+        if m.nq != plant.model.nq:
+            raise RuntimeError("the laser's twin model has another configuration space")
+        self.m, self.d = m, mujoco.MjData(m)
+        a0 = int(m.sensor_adr[m.sensor(_SITE.format(0)).id])
+        s0 = int(m.site(_SITE.format(0)).id)
+        # Consecutive: the sensors and sites were added in one go, in ray order.
+        self._sens = slice(a0, a0 + laser.rays)
+        self._sites = slice(s0, s0 + laser.rays)
+        self._qpos, self._src = self.d.qpos, plant.data.qpos
+        # Live views of the twin's readings and of its sites' positions and z-axes (the rays'
+        # directions: the third column of each site's rotation matrix), made once.
+        self._raw = self.d.sensordata[self._sens]
+        self._origin = self.d.site_xpos[s0, :2]
+        xmat = self.d.site_xmat.reshape(-1, 3, 3)
+        self._xz = xmat[self._sites, 0:2, 2]  # a view: basic slicing only
+        self._kinematics, self._sensor_pos = mujoco.mj_kinematics, mujoco.mj_sensorPos
+        self.dt = float(plant.dt)
 
     def read(self, k: int) -> Scan:
-        """The scan MuJoCo took at step k (its rangefinders and the sites' poses of that step's
-        kinematics), read after step k."""
-        d = self.d
-        raw = d.sensordata[self._adr].copy()
-        origin = d.site_xpos[self._sites[0], :2].copy()
-        # The ray's direction is the site's z-axis: the third column of its rotation matrix.
-        zaxis = d.site_xmat[self._sites].reshape(-1, 3, 3)[:, :, 2]
-        angles = np.arctan2(zaxis[:, 1], zaxis[:, 0])
+        """The scan of the plant's present configuration (before step k)."""
+        m, d = self.m, self.d
+        self._qpos[:] = self._src
+        self._kinematics(m, d)
+        self._sensor_pos(m, d)
         rng = self.laser.range
-        hit = (raw >= 0.0) & (raw < rng)
-        dist = np.where(hit, raw, rng)
-        t = k * self.dt
-        for i, v in zip(self._ids, raw, strict=True):
-            self._one[0, 0] = v
-            self._init(self.m, d, i, None, self._one, t)
-        return Scan(k, t, origin, angles, dist, hit)
+        # -1: nothing on the ray; the cutoff clamps a far hit to the range.
+        dist = self._raw.copy()
+        miss = (dist < 0.0) | (dist >= rng)
+        dist[miss] = rng
+        origin = self._origin.copy()
+        return Scan(k, k * self.dt, origin, origin + dist[:, None] * self._xz, ~miss, dist)
 
 
 # --------------------------------------------------------------------------------------------
@@ -270,8 +281,11 @@ class AnalyticLaser:
         self.offsets = laser.offsets
 
     def read(self, k: int, x: float, y: float, phi: float) -> Scan:
+        """The scan from A's pose (x, y, phi) before step k."""
         origin = np.array([x + self.ahead * math.cos(phi), y + self.ahead * math.sin(phi)])
         angles = phi + self.offsets
         d = self.caster.cast(origin, angles, self.laser.range)
-        hit = np.isfinite(d) & (d < self.laser.range)
-        return Scan(k, k * self.dt, origin, angles, np.where(hit, d, self.laser.range), hit)
+        hit = d < self.laser.range
+        dist = np.where(hit, d, self.laser.range)
+        ends = origin + dist[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+        return Scan(k, k * self.dt, origin, ends, hit, dist)

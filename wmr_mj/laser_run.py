@@ -11,13 +11,10 @@ import numpy as np
 from wmr_mj.laser import AnalyticLaser, MujocoLaser, Scan
 from wmr_mj.replan import Replanner
 
-# Columns of the loop's log row (wmr_mj/loop.py LOG_COLUMNS): the pose of A.
-_X, _Y, _PHI = 3, 4, 5
-
 
 def _goal(sc: dict[str, Any], env_map: Any) -> np.ndarray:
     g = sc["trajectory"].get("goal")
-    return np.asarray(g if g is not None else env_map.goal, dtype=float)
+    return np.asarray(g if g is not None and len(g) else env_map.goal, dtype=float)
 
 
 def _timing(reference: Any, ref: np.ndarray) -> tuple[float, float]:
@@ -40,11 +37,15 @@ class LaserRun:
         sc, laser = parts.scenario, parts.laser
         self.laser = laser
         if sc["plant"] == "mujoco":
-            self.reader: Any = MujocoLaser(parts.plant, laser)
+            from wmr_mj.build import _decorate
+
+            self.reader: Any = MujocoLaser(parts.plant, laser,
+                                           _decorate(parts.environment, laser, parts.params))
         else:
             self.reader = AnalyticLaser(laser, parts.params, parts.environment,
                                         parts.plant.dt)
         self.mujoco = sc["plant"] == "mujoco"
+        self.plant = parts.plant
         self.scans: list[Scan] = []
         self.replanner: Replanner | None = None
         env_map = _map_of(parts.environment)
@@ -55,11 +56,13 @@ class LaserRun:
                 float(parts.params.chassis_half_width), parts.ref, parts.plant.dt, cruise,
                 accel, laser.range)
 
-    def on_scan(self, k: int, row: np.ndarray) -> None:
+    def on_scan(self, k: int) -> None:
+        """run_loop's `on_scan`: the scan before step k, and what the re-planner makes of it."""
         if self.mujoco:
             scan = self.reader.read(k)
         else:
-            scan = self.reader.read(k, float(row[_X]), float(row[_Y]), float(row[_PHI]))
+            x, y, phi = self.plant.state[:3]
+            scan = self.reader.read(k, x, y, phi)
         self.scans.append(scan)
         if self.replanner is not None:
             self.replanner(scan)

@@ -178,16 +178,16 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
              progress: Callable[[int, int], None] | None = None,
              on_frame: Callable[[int], None] | None = None, frame_every: int = 0,
              compiled: bool = True,
-             on_scan: Callable[[int, np.ndarray], None] | None = None,
+             on_scan: Callable[[int], None] | None = None,
              scan_every: int = 0) -> LoopResult:
     """Run n control steps. `on_frame(k)` is called before step k every `frame_every` steps
     (a video's snapshots); `progress(k, n)` after each chunk. `compiled=False` keeps the run in
     Python even where the compiled loop applies (wmr_mj/compiled_loop.py; same bits).
 
-    `on_scan(k, row)` is called after step k has run, for k = 0, scan_every, 2 scan_every, ...
-    (a laser's scans), with `row` the log's row k (the state step k started from). It may
-    rewrite the rows of `ref` after k in place: both loops read `ref` chunk by chunk, and
-    a chunk ends after every scan step, so step k + 1 on follows the rewritten rows."""
+    `on_scan(k)` is called before step k for k = 0, scan_every, 2 scan_every, ... (a laser's
+    scans, of the plant's state at k dt). It may rewrite rows k on of `ref` in place: both
+    loops read `ref` a chunk at a time, and a chunk ends before every scan step, so step k
+    on follows the rewritten rows."""
     # One row per step: LOG_COLUMNS, then the estimate the controller made at that step (of the
     # step before, or of that step: estimate_lag), aligned in `est` at the end. Rows never
     # reached stay NaN.
@@ -216,20 +216,20 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
         while k < n:
             if frame_every and k % frame_every == 0:
                 on_frame(k)
+            if k == scan:
+                on_scan(k)
+                scan += scan_every
             # Stop at the end of the progress chunk and before the next frame.
             k1 = min(n, (k // _CHUNK + 1) * _CHUNK)
             if frame_every:
                 k1 = min(k1, (k // frame_every + 1) * frame_every)
-            k1 = min(k1, scan + 1)
+            k1 = min(k1, scan)
             why = steps(k, k1)
             if why is not None:
                 # Not o.t: MuJoCo resets its data (and clock) on a bad acceleration.
                 status, reason, diverged_at = "diverged", why, step_time(steps.k, dt)
                 break
             k = k1
-            if k == scan + 1:
-                on_scan(scan, buf[scan, :_NCOL])
-                scan += scan_every
             if progress is not None and (k % _CHUNK == 0 or k == n):
                 progress(k, n)
     except KeyboardInterrupt:  # SIGINT, and SIGTERM (the CLI turns it into KeyboardInterrupt)

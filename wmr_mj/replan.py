@@ -1,17 +1,17 @@
 """Re-planning during a run: what the laser saw that the map did not have, and a new path
 around it when it blocks the path ahead.
 
-At every scan (wmr_mj/loop.py calls `on_scan` after the scan's step) the hits that lie off every
+At every scan (wmr_mj/loop.py calls `on_scan` before the scan's step) the hits that lie off every
 shape the planner knows are new obstacles; they are remembered, a grid cell each. When one of
 them lies within the required clearance (robot half-width + margin) of the reference ahead of
 P (as far as the laser reaches), the planner runs again on the map with every remembered hit
-added to it, from the reference point of the next step towards the goal, leaving along the
-present direction of travel, and the reference from the next step on is replaced by the new
-path, re-timed from the present speed (wmr_mj/retime.py): no jump in position or speed.
-The controller sees nothing of this but its reference.
+added to it, from the present reference point towards the goal, leaving along the present
+direction of travel, and the reference from this step on is replaced by the new path, re-timed
+from the present speed (wmr_mj/retime.py): no jump in position or speed. The controller sees
+nothing of this but its reference.
 
-Re-planning is synchronous: the new reference applies from the step after the scan, so the loop
-never runs on a stale reference for longer than one step of simulated time.
+Re-planning is synchronous: the new reference applies from the scan's own step, so the loop
+never runs on a reference the scan has shown blocked (no simulated time passes while it plans).
 """
 
 from __future__ import annotations
@@ -25,11 +25,14 @@ from typing import Any
 import numpy as np
 
 from wmr_mj.laser import Scan
-from wmr_mj.retime import Retimed
+from wmr_mj.retime import Retimed, blend
 from wmr_mj.trajectories.base import PSI, VX, VY, X, Y
 
 # A hit this close to a known shape is that shape (ray casting and the map agree to rounding).
 KNOWN_TOLERANCE = 0.05  # m
+# The old path turns into the new one over this fraction of the distance to the nearest new
+# obstacle, within these bounds (m): wmr_mj/retime.py, `blend`.
+BLEND_FRACTION, BLEND_MIN, BLEND_MAX = 0.4, 0.3, 2.0
 # The reference ahead is checked at points this far apart in time.
 _AHEAD_STRIDE_S = 0.05
 
@@ -78,8 +81,18 @@ class Replanner:
         self.planner = planner
         self.known = getattr(env_map, "mapped_distance", None) or env_map.distance
         self.resolution = float(getattr(env_map, "resolution", 0.1))
-        self.grid = getattr(env_map, "grid", None)
+        grid = getattr(env_map, "grid", None)
+        # Cells over a cell and a half from every occupied one: a hit there is off the known shapes.
+        self._far = None
+        if grid is not None:
+            self.resolution = float(grid.resolution)
+            # Padded by two cells that are never far: every point off the map clips onto them.
+            self._far = np.pad(grid.distance_map > 1.5 * self.resolution, 2)
+            self._origin = np.asarray(grid.origin, dtype=float) - 2 * self.resolution
+            self._per_cell = 1.0 / self.resolution
+            self._last = np.array([self._far.shape[1] - 1, self._far.shape[0] - 1])
         self._seen: dict[tuple[int, int], np.ndarray] = {}
+        self._retry = False  # the last re-plan failed: try again at the next scan
         self.log = ReplanLog()
         self._stride = max(1, int(round(_AHEAD_STRIDE_S / self.dt)))
 
@@ -89,12 +102,17 @@ class Replanner:
 
     def new_hits(self, scan: Scan) -> np.ndarray:
         hits = scan.hits()
-        if len(hits) and self.grid is not None:
-            # A hit on a known shape lies in or next to one of the grid's occupied cells: only
-            # the others need the exact distance.
-            hits = hits[self.grid.clearance(hits) > 0.0]
         if not len(hits):
             return hits
+        if self._far is not None:
+            # A hit on a known shape lies in or next to one of the grid's occupied cells: only
+            # the others need the exact distance. Cells counted from the padded grid's corner,
+            # clipped onto its border (never far) when off the map.
+            cells = np.clip(((hits - self._origin) * self._per_cell).astype(np.intp), 0,
+                            self._last)
+            hits = hits[self._far[cells[:, 1], cells[:, 0]]]
+            if not len(hits):
+                return hits
         return hits[self.known(hits) > KNOWN_TOLERANCE]
 
     def _remember(self, hits: np.ndarray) -> None:
@@ -103,8 +121,10 @@ class Replanner:
             self._seen.setdefault((math.floor(p[0] / res), math.floor(p[1] / res)), p)
 
     def _ahead(self, k: int) -> np.ndarray:
-        """Reference points from step k + 1 on, as far as the laser reaches along the path."""
-        rows = self.ref[k + 1::self._stride, :2]
+        """Reference points from step k on, as far as the laser reaches along the path."""
+        # No further than P gets in the time the range takes at the top speed.
+        horizon = int(self.range / max(self.cruise, 1e-9) / self.dt * 1.5) + self._stride
+        rows = self.ref[k:k + horizon:self._stride, :2]
         if not len(rows):
             return rows
         step = np.linalg.norm(np.diff(rows, axis=0), axis=1)
@@ -112,21 +132,23 @@ class Replanner:
         return rows[reach <= self.range]
 
     def blocked(self, k: int, hits: np.ndarray) -> bool:
+        if not len(hits):
+            return False
         ahead = self._ahead(k)
-        if not len(hits) or not len(ahead):
+        if not len(ahead):
             return False
         d = np.linalg.norm(ahead[:, None, :] - hits[None, :, :], axis=2)
         return bool(d.min() < self.required)
 
     def __call__(self, scan: Scan) -> None:
         """Read one scan (taken at step scan.k); re-plan if the path ahead is blocked."""
-        k = scan.k
         hits = self.new_hits(scan)
+        if not len(hits) and not self._retry:
+            return  # nothing new: what was seen before was cleared by the last re-plan
         self._remember(hits)
-        if k + 1 >= len(self.ref) or not self.blocked(k, np.array(list(self._seen.values()))
-                                                       .reshape(-1, 2)):
-            return
-        self._replan(k)
+        seen = np.array(list(self._seen.values())).reshape(-1, 2)
+        if scan.k < len(self.ref) and self.blocked(scan.k, seen):
+            self._replan(scan.k)
 
     def _seen_map(self) -> Any:
         from wmr_mj.environment.shapes import Cylinder
@@ -137,7 +159,7 @@ class Replanner:
         return self.map.with_mapped(shapes)
 
     def _replan(self, k: int) -> None:
-        row = self.ref[k + 1]
+        row = self.ref[k]
         start = row[[X, Y]].copy()
         heading = float(row[PSI])
         v0 = float(math.hypot(row[VX], row[VY]))
@@ -147,16 +169,21 @@ class Replanner:
         except Exception as e:  # noqa: BLE001 - a failed plan keeps the present reference
             self.log.failures.append((k * self.dt, f"{type(e).__name__}: {e}"))
             self.log.plan_seconds.append(time.perf_counter() - t0)
+            self._retry = True
             return
-        # The new path leaves from the take-over point itself.
-        xy = xy[np.linalg.norm(xy - start, axis=1) > 1e-6]
-        path = Retimed(np.vstack([start, xy]), heading, v0, self.cruise, self.accel)
-        n = len(self.ref) - (k + 1)
-        rows = path.tabulate(np.arange(n) * self.dt)
+        self._retry = False
+        # The new path leaves from the take-over point itself, turning away from the old one
+        # over a length in proportion to how far off the nearest new obstacle is.
+        xy = np.vstack([start, xy[np.linalg.norm(xy - start, axis=1) > 1e-6]])
+        seen = np.array(list(self._seen.values())).reshape(-1, 2)
+        near = float(np.linalg.norm(seen - start, axis=1).min()) if len(seen) else self.range
+        old = self.ref[k::self._stride, :2]
+        xy = blend(old, xy, float(np.clip(BLEND_FRACTION * near, BLEND_MIN, BLEND_MAX)))
+        path = Retimed(xy, heading, v0, self.cruise, self.accel)
+        rows = path.tabulate(np.arange(len(self.ref) - k) * self.dt)
         # The heading continues the present one's unwrapping.
         rows[:, PSI] += 2 * math.pi * round((heading - rows[0, PSI]) / (2 * math.pi))
-        self.ref[k + 1:] = rows
+        self.ref[k:] = rows
         elapsed = time.perf_counter() - t0
         self.log.plan_seconds.append(elapsed)
-        self.log.paths.append(Replanned(k + 1, (k + 1) * self.dt, path.xy(), path.length,
-                                        elapsed))
+        self.log.paths.append(Replanned(k, k * self.dt, path.xy(), path.length, elapsed))

@@ -4,8 +4,13 @@
 to the present direction of travel, so that P's velocity keeps its direction; its speed profile
 starts at the present speed, goes to the cruise speed and comes to rest on the goal, with
 quintic-smoothstep ramps (the speed and its rate are continuous within the profile). So the
-reference that follows has no jump in position or in velocity where it takes over (the normal
-acceleration may change there: the new path's curvature is its own).
+reference that follows has no jump in position or in velocity where it takes over.
+
+`blend` joins the old path to the new one over a length: w(s) = h(s / L) with h the quintic
+smoothstep, point by point at equal arc length from the take-over. Its first and second
+derivatives vanish at both ends, so the joined path leaves along the old one with the old one's
+curvature: no step in the normal acceleration, which a robot at speed meets as a step in
+differential torque (on MuJoCo, up to what the wheels' friction passes).
 """
 
 from __future__ import annotations
@@ -91,6 +96,32 @@ class SpeedPlan:
         done = t >= self.duration
         s[done], sd[done], sdd[done] = self.length, 0.0, 0.0
         return s, sd, sdd
+
+
+def _by_length(xy: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points of polyline `xy` at arc lengths `s` from its start (clamped to its length)."""
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    cum = np.concatenate(([0.0], np.cumsum(seg)))
+    s = np.clip(s, 0.0, cum[-1])
+    return np.column_stack([np.interp(s, cum, xy[:, 0]), np.interp(s, cum, xy[:, 1])])
+
+
+def polyline_length(xy: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
+
+
+def blend(old: np.ndarray, new: np.ndarray, length: float, spacing: float = 0.05
+          ) -> np.ndarray:
+    """The polyline that follows `old` at its start and turns into `new` (both from the same
+    point) over `length` m (module doc); `new` from there on."""
+    length = min(float(length), polyline_length(old), polyline_length(new))
+    if length <= spacing:
+        return new
+    s = np.arange(0.0, length, spacing)
+    w = _smooth_step(s / length)[:, None]
+    head = (1.0 - w) * _by_length(old, s) + w * _by_length(new, s)
+    cum = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(new, axis=0), axis=1))))
+    return np.vstack([head, new[cum > length]])
 
 
 class Retimed:
