@@ -402,6 +402,7 @@ def _check_afc_loop(sc: dict[str, Any]) -> None:
                          "'none' with controller.afc_loop = 'algebraic' (its estimate is of the "
                          "same instant: there is nothing to predict)")
     for k, v in sc["sensors"].items():
-        if v != 0:
+        # (The laser's table feeds the reference, never the controller.)
+        if not isinstance(v, dict) and v != 0:
             raise InputError(f"sensors.{k}", v, "0 with controller.afc_loop = 'algebraic' (it "
                              "reads the plant's acceleration response, not the sensors)")
