@@ -106,32 +106,40 @@ def mount(params: Any) -> tuple[float, float]:
     return float(params.d), mount_height(params)
 
 
-@dataclass
 class Scan:
-    """One scan: at step `k` (time `t`), from `origin` (x, y), the end of every ray `ends`
-    (m, 2: its hit, or the point at the range), which rays hit, and their ranges `dist` (m; the
-    range where nothing was hit)."""
+    """One scan: at step `k` (time `t`), from `origin` (x, y) along the unit directions `dirs`
+    (m, 2), the readings `raw` (m; negative where nothing was hit) and which rays hit (`hit`).
+    What the recordings draw (`dist`, `ends`, `angles`) is derived when asked for: a run reads
+    its scans' hits only."""
 
-    k: int
-    t: float
-    origin: np.ndarray
-    ends: np.ndarray
-    hit: np.ndarray
-    dist: np.ndarray
+    __slots__ = ("k", "t", "origin", "dirs", "raw", "hit", "range")
+
+    def __init__(self, k: int, t: float, origin: np.ndarray, dirs: np.ndarray,
+                 raw: np.ndarray, hit: np.ndarray, rng: float) -> None:
+        self.k, self.t, self.origin, self.dirs = k, t, origin, dirs
+        self.raw, self.hit, self.range = raw, hit, rng
+
+    @property
+    def dist(self) -> np.ndarray:
+        """Range of every ray (m): its hit's distance, or the laser's range."""
+        return np.where(self.hit, self.raw, self.range)
 
     @property
     def angles(self) -> np.ndarray:
         """World direction of each ray (rad)."""
-        v = self.ends - self.origin
-        return np.arctan2(v[:, 1], v[:, 0])
+        return np.arctan2(self.dirs[:, 1], self.dirs[:, 0])
 
     def points(self) -> np.ndarray:
-        """The end of every ray (m, 2): its hit, or the range."""
-        return self.ends
+        """The end of every ray (m, 2): its hit, or the point at the range."""
+        return self.origin + self.dist[:, None] * self.dirs
+
+    def ends(self) -> np.ndarray:
+        return self.points()
 
     def hits(self) -> np.ndarray:
         """The points where a ray met something (h, 2)."""
-        return self.ends[self.hit]
+        h = self.hit
+        return self.origin + self.raw[h, None] * self.dirs[h]
 
 
 # --------------------------------------------------------------------------------------------
@@ -193,12 +201,10 @@ class MujocoLaser:
         self._kinematics(m, d)
         self._sensor_pos(m, d)
         rng = self.laser.range
-        # -1: nothing on the ray; the cutoff clamps a far hit to the range.
-        dist = self._raw.copy()
-        miss = (dist < 0.0) | (dist >= rng)
-        dist[miss] = rng
-        origin = self._origin.copy()
-        return Scan(k, k * self.dt, origin, origin + dist[:, None] * self._xz, ~miss, dist)
+        raw = self._raw.copy()
+        # -1: nothing on the ray; the cutoff clamps a farther hit to the range.
+        hit = (raw >= 0.0) & (raw < rng)
+        return Scan(k, k * self.dt, self._origin.copy(), self._xz.copy(), raw, hit, rng)
 
 
 # --------------------------------------------------------------------------------------------
@@ -286,6 +292,5 @@ class AnalyticLaser:
         angles = phi + self.offsets
         d = self.caster.cast(origin, angles, self.laser.range)
         hit = d < self.laser.range
-        dist = np.where(hit, d, self.laser.range)
-        ends = origin + dist[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
-        return Scan(k, k * self.dt, origin, ends, hit, dist)
+        dirs = np.column_stack([np.cos(angles), np.sin(angles)])
+        return Scan(k, k * self.dt, origin, dirs, np.where(hit, d, -1.0), hit, self.laser.range)

@@ -101,15 +101,17 @@ class Replanner:
         return len(self.log.paths)
 
     def new_hits(self, scan: Scan) -> np.ndarray:
+        """The scan's hits off every shape the planner knows (h, 2)."""
+        if not scan.hit.any():
+            return np.empty((0, 2))
         hits = scan.hits()
-        if not len(hits):
-            return hits
         if self._far is not None:
             # A hit on a known shape lies in or next to one of the grid's occupied cells: only
             # the others need the exact distance. Cells counted from the padded grid's corner,
             # clipped onto its border (never far) when off the map.
-            cells = np.clip(((hits - self._origin) * self._per_cell).astype(np.intp), 0,
-                            self._last)
+            cells = ((hits - self._origin) * self._per_cell).astype(np.intp)
+            np.maximum(cells, 0, out=cells)
+            np.minimum(cells, self._last, out=cells)
             hits = hits[self._far[cells[:, 1], cells[:, 0]]]
             if not len(hits):
                 return hits

@@ -30,7 +30,7 @@ def log_laser(rec: Any, world: str, record: Mapping[str, Any], timeline: str) ->
 
     scans = record.get("scans") or []
     if scans:
-        rays = len(scans[0].dist)
+        rays = len(scans[0].raw)
         rec.log(f"{world}/laser", rr.LineStrips3D.from_fields(colors=LASER_COLOR, radii=0.004),
                 static=True, strict=True)
         strip_type = LineStrip3DBatch._ARROW_DATATYPE
