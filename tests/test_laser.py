@@ -189,3 +189,24 @@ def test_laser_spec_defaults_and_off():
     m = reader.m
     rf = [i for i in range(m.nsensor) if m.sensor_type[i] == mujoco.mjtSensor.mjSENS_RANGEFINDER]
     assert len(rf) == 31
+
+
+def test_video_draws_the_latest_scan_and_every_path_replanned_so_far():
+    from wmr_mj.laser import Scan
+    from wmr_mj.outputs.laser_recording import video_lines
+    from wmr_mj.replan import Replanned
+
+    def scan(k: int) -> Scan:
+        dirs = np.array([[1.0, 0.0], [0.0, 1.0]])
+        return Scan(k, k * 0.001, np.array([k * 0.001, 0.0]), dirs, np.array([1.0, -1.0]),
+                    np.array([True, False]), 2.0)
+
+    path = Replanned(150, 0.15, np.array([[0.0, 0.0], [1.0, 1.0]]), 1.4, 0.1)
+    lines = video_lines({"scans": [scan(0), scan(100), scan(200)], "paths": [path]})
+    assert lines(-1.0) == []
+    first = lines(0.12)  # the scan at 0.1 s, no path yet
+    assert len(first) == 2
+    np.testing.assert_allclose(first[0][0], [[0.1, 0.0], [1.1, 0.0]])  # a hit at 1 m
+    np.testing.assert_allclose(first[1][0], [[0.1, 0.0], [0.1, 2.0]])  # nothing: the range
+    later = lines(0.2)
+    assert len(later) == 3 and np.array_equal(later[0][0], path.xy)
