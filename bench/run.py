@@ -49,6 +49,12 @@ a neighbour's burst of load slows both sides of a ratio alike.
    wrapped around it (`disable_env_checker=False`), and the Python loop of figure 1 in the same
    rounds (on a loaded machine Python code slows more than MuJoCo's C: this shows by how much
    at the time).
+10. the laser: `run_loop` (compiled, MuJoCo) of the bench controller on the planned path through
+   the factory map with `sensors.laser` at its defaults (31 rays at 10 Hz: MuJoCo's
+   rangefinders, each scan read, and the re-planner's look at it) against the same run without
+   the laser, in interleaved rounds. The factory has no obstacle its map lacks, so nothing is
+   re-planned: a re-plan is an event, timed by the plan itself (figure 8, and metrics.json's
+   laser.plan_s_max).
 
     .venv/bin/python bench/run.py --only gym    # one figure; the others in --out are kept
 """
@@ -104,11 +110,12 @@ TARGETS = {
     "algebraic_over_sampled_mujoco": ("<=", 3.0),
     "gym_over_mj_step": ("<=", 2.0),
     "plan_factory_s": ("<", 2.0),
+    "laser_over_loop": ("<=", 0.10),
 }
 
 
 # The cases main() measures, in its order (--only picks among them).
-CASES = ("run", "loop", "video", "algebraic", "parallel", "plan", "gym")
+CASES = ("run", "loop", "video", "algebraic", "parallel", "plan", "gym", "laser")
 
 
 def scenario(plant: str, duration: float) -> dict[str, Any]:
@@ -478,6 +485,50 @@ def measure_video(seconds: float, width: int = 640, height: int = 480) -> dict[s
     }
 
 
+def _laser_loop_cost(parts: RunParts, n: int) -> tuple[float, int]:
+    """CPU seconds per step of run_loop with the laser's scans read and watched (as a run does,
+    wmr_mj/laser_run.py), and the re-plans it made."""
+    from wmr_mj.laser_run import LaserRun
+
+    _restart(parts)
+    laser = LaserRun(parts)
+    t0 = time.thread_time()
+    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, n,
+                   on_scan=laser.on_scan, scan_every=parts.laser.period)
+    cost = (time.thread_time() - t0) / n
+    if res.status != "ok":
+        raise RuntimeError(f"the timed run ended {res.status}: {res.reason}")
+    return cost, laser.replans
+
+
+def measure_laser(rounds: int, steps: int) -> dict[str, Any]:
+    base = {**BENCH_OVERRIDES, "plant": "mujoco", "duration": steps * 0.001,
+            "trajectory.name": "planned", "environment.name": "factory",
+            "disturbance.amplitude": 0.1}
+    del base["trajectory.period"]  # the planned path's own speed, the paper run's
+    plain = build(resolve(None, base))
+    laser = build(resolve(None, {**base, "sensors.laser": {"rays": 31}}))
+    _loop_cost(plain, min(steps, 500))  # warm-up: compiling, caches
+    _laser_loop_cost(laser, min(steps, 500))
+    without, with_, replans = [], [], 0
+    for _ in range(rounds):
+        without.append(_loop_cost(plain, steps)[0])
+        c, r = _laser_loop_cost(laser, steps)
+        with_.append(c)
+        replans += r
+    spec = laser.laser
+    return {
+        "what": f"{rounds} interleaved rounds of {steps} steps (dt 1 ms), MuJoCo, compiled, the "
+                f"planned path through the factory map, with and without a {spec.rays}-ray laser "
+                f"at {spec.rate:g} Hz; CPU time of this thread; medians",
+        "rounds": rounds, "steps": steps, "replans": replans,
+        "loop_us_per_step": 1e6 * statistics.median(without),
+        "laser_loop_us_per_step": 1e6 * statistics.median(with_),
+        "laser_over_loop": statistics.median(
+            (a - b) / b for a, b in zip(with_, without, strict=True)),
+    }
+
+
 def measure_plan(rounds: int) -> dict[str, Any]:
     from wmr_mj.environment.maps import builtin_map
     from wmr_mj.planning.planner import plan
@@ -557,6 +608,11 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
             ("  (the Python loop, same rounds)", None, gym["python_loop_over_mj_step"],
              "PD-AFC in the Python loop: information only"),
         ]
+    if "laser" in results:
+        las = results["laser"]
+        rows.append(("laser / loop time (default rate)", "laser_over_loop",
+                     las["laser_over_loop"], f"{las['laser_loop_us_per_step']:.2f} us vs "
+                     f"{las['loop_us_per_step']:.2f} us per step"))
     return rows
 
 
@@ -603,7 +659,8 @@ def main(argv: list[str] | None = None) -> int:
              ("algebraic", lambda: measure_algebraic(plan["rounds"], plan["steps"])),
              ("parallel", lambda: measure_parallel(plan["matrix_s"])),
              ("plan", lambda: measure_plan(3 if a.quick else 5)),
-             ("gym", lambda: measure_gym(plan["rounds"], plan["steps"]))]
+             ("gym", lambda: measure_gym(plan["rounds"], plan["steps"])),
+             ("laser", lambda: measure_laser(plan["rounds"], plan["steps"]))]
     if a.only:
         only = a.only.split(",")
         unknown = sorted(set(only) - set(CASES))

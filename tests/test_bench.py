@@ -120,10 +120,23 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                 "bare_mj_step_us_per_step": 6.9},
         "plan": {"plan_factory_s": 0.9, "plan_factory_cpu_s": 0.8, "nodes": 50,
                  "length_m": 25.0},
+        "laser": {"laser_over_loop": 0.05, "laser_loop_us_per_step": 21.0,
+                  "loop_us_per_step": 20.0},
     })
     assert set(summary) == set(bench.TARGETS)
     assert summary["output_over_loop"]["pass"] is False and "FAIL" in text
     assert summary["parallel_efficiency"]["pass"] is True
+
+
+def test_bench_laser_figure_is_a_ratio_of_loops_with_and_without_it():
+    bench = _bench()
+    doc = bench.measure_laser(rounds=1, steps=300)
+    assert doc["replans"] == 0
+    for key in ("loop_us_per_step", "laser_loop_us_per_step"):
+        assert math.isfinite(doc[key]) and doc[key] > 0, key
+    assert math.isfinite(doc["laser_over_loop"])
+    text, summary = bench.table({"laser": doc})  # one case alone (--only laser)
+    assert set(summary) == {"laser_over_loop"} and "laser / loop time" in text
 
 
 def test_bench_algebraic_figures_are_ratios_per_plant():
