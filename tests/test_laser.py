@@ -156,7 +156,10 @@ def test_run_writes_the_rays_and_the_replanned_paths(tmp_path, capsys):
     assert any(p.endswith("/laser") for p in paths)
     assert any(p.endswith("/replanned") for p in paths)
     # The resolved scenario records the whole laser table.
-    assert "[sensors.laser]" in (out / "scenario.toml").read_text()
+    import tomllib
+
+    recorded = tomllib.loads((out / "scenario.toml").read_text())["sensors"]["laser"]
+    assert recorded == {"rays": 31, "fov": 3.14, "range": 2.5, "rate": 10.0}
 
 
 @pytest.mark.parametrize("table, field", [
