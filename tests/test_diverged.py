@@ -140,7 +140,8 @@ def test_paper_summary_and_report_show_no_figure_for_a_diverged_run(tmp_path):
     assert "**does not hold**" in claim and "diverged at 0.004 s with the disturbance" in claim
 
 
-def test_sweep_csv_leaves_a_diverged_runs_figures_empty(tmp_path, capsys):
+def test_sweep_csv_leaves_a_diverged_runs_figures_empty(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("WMR_MJ_PROGRESS", "1")  # the per-run lines, as on a terminal
     out = tmp_path / "s"
     cfg = tmp_path / "base.toml"
     cfg.write_text('duration = 0.3\n[trajectory]\nperiod = 360.0\n')

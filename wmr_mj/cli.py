@@ -12,13 +12,16 @@ import json
 import math
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
-from wmr_mj.argtypes import positive_int
+from wmr_mj.argtypes import positive_float, positive_int
 from wmr_mj.errors import (
     MAX_JOBS,
     MAX_MAGNITUDE,
+    MAX_RUNS,
+    MAX_SCHEDULER_TIMEOUT,
     InputError,
     OutputError,
     PlanningError,
@@ -139,8 +142,8 @@ def _parser() -> argparse.ArgumentParser:
                     "path, at the path's own speed")
     pp.add_argument("--out", help="output folder (default recordings/paper[-quick])")
     pp.add_argument("--jobs", type=positive_int("--jobs", MAX_JOBS),
-                    help="worker processes (default: all "
-                    "cores)")
+                    help="local worker processes (default: all cores; ignored with "
+                    "--scheduler)")
     pp.add_argument("--config", help="scenario TOML applied to every run (e.g. a [robot] table)")
     for flag, registry in (("--trajectories", TRAJECTORIES), ("--controllers", CONTROLLERS),
                            ("--disturbances", DISTURBANCES)):
@@ -155,10 +158,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="readings of the zero-error claim run beside the matrix (PD-AFC, the "
                          f"paper's disturbance): a subset of {','.join(READING_NAMES)}, or none")
 
-    sw = sub.add_parser("sweep", help="a grid of scenarios over dotted keys (pool or Dask)")
-    from wmr_mj import sweep as _sweep
+    _batch_arguments(pp)
 
-    _sweep.add_arguments(sw)
+    sw = sub.add_parser("sweep", help="a grid of scenarios over dotted keys (pool or Dask)")
+    _sweep_arguments(sw)
 
     pl = sub.add_parser("plan", help="plan a path with the laser simulator on a map")
     pl.add_argument("what", metavar="MAP",
@@ -183,6 +186,47 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _batch_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags `paper` and `sweep` share: where the runs go and how many may be asked for."""
+    from wmr_mj.dask_cluster import DEFAULT_TIMEOUT
+
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://10.0.0.1:8786 (docs/scale.md)")
+    p.add_argument("--scheduler-timeout",
+                   type=positive_float("--scheduler-timeout", MAX_SCHEDULER_TIMEOUT),
+                   default=DEFAULT_TIMEOUT, metavar="SECONDS",
+                   help=f"how long to wait for the scheduler to answer, and then for a first "
+                        f"worker, before giving up (default {DEFAULT_TIMEOUT:g})")
+    p.add_argument("--max-runs", type=positive_int("--max-runs"), default=MAX_RUNS,
+                   metavar="N", help=f"refuse more runs than N, counted before anything is "
+                                     f"resolved (default {MAX_RUNS})")
+
+
+def _sweep_arguments(p: argparse.ArgumentParser) -> None:
+    from wmr_mj.metrics import METRIC_KEYS
+    from wmr_mj.studies import STUDIES
+    from wmr_mj.sweep import DEFAULT_METRIC, DEFAULT_OUT
+
+    p.add_argument("--config", help="scenario TOML applied to every run (flags override it)")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a swept dotted scenario key; values are TOML scalars or ranges "
+                        "lo:hi:log:N, lo:hi:lin:N (repeatable: the grid is the full product)")
+    p.add_argument("--out", help=f"output folder (default {DEFAULT_OUT}, or "
+                                 f"{DEFAULT_OUT}-<study> with --study)")
+    p.add_argument("--jobs", type=positive_int("--jobs", MAX_JOBS),
+                   help="local worker processes (default: all cores; ignored with --scheduler)")
+    p.add_argument("--repeats", type=positive_int("--repeats"), default=1,
+                   help="runs per combination, seeds = base seed + 0..K-1 (default 1)")
+    p.add_argument("--study", choices=sorted(STUDIES),
+                   help="a built-in study (its axes; --param replaces or adds axes)")
+    p.add_argument("--metric", default=None,
+                   help=f"the metric of sweep.png (default {DEFAULT_METRIC}; one of "
+                        f"{', '.join(METRIC_KEYS)})")
+    p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=False,
+                   help="write each run's run.rrd (default off: sweeps stay light)")
+    _batch_arguments(p)
+
+
 def _declared_paper(registry: Any) -> list[str]:
     """The names tagged 'paper' whose tags are known without importing anything."""
     return [n for n in registry.names() if not registry.get(n).plugin
@@ -190,18 +234,9 @@ def _declared_paper(registry: Any) -> list[str]:
 
 
 def _parse_set(items: list[str]) -> dict[str, Any]:
-    import tomllib
+    from wmr_mj.sweep.grid import parse_overrides
 
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key or not all(key.split(".")):
-            raise InputError("--set", item, "KEY=VALUE with a dotted scenario key")
-        try:
-            out[key] = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key] = text  # a bare word is a string
-    return out
+    return parse_overrides(items, "--set")
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
@@ -283,16 +318,18 @@ def _subset(flag: str, text: str, allowed: tuple[str, ...]) -> list[str]:
 
 
 def _cmd_paper(a: argparse.Namespace) -> int:
-    import time
-
     from wmr_mj import batch
+    from wmr_mj import readings as rd
+    from wmr_mj.engine import Stats, close_backend, default_jobs, open_backend
     from wmr_mj.environment.registry import make_environment
     from wmr_mj.outputs.report import write_report, write_summary_csv
+    from wmr_mj.progress import Progress
+    from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
+    from wmr_mj.scenario import label
 
     duration = a.duration or (QUICK if a.quick else 360.0)
     out = Path(a.out) if a.out else DEFAULT_OUT / ("paper-quick" if a.quick else "paper")
     check_out_dir(out, files=("summary.csv", "readings.csv", "report.md", "paper.rrd"))
-    from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
 
     def named(flag: str, text: str | None, registry: Any) -> list[str]:
         if text is None:
@@ -300,25 +337,36 @@ def _cmd_paper(a: argparse.Namespace) -> int:
         return _subset(flag, text, registry.names())
 
     trajectories = named("--trajectories", a.trajectories, TRAJECTORIES)
+    controllers = named("--controllers", a.controllers, CONTROLLERS)
     disturbances = named("--disturbances", a.disturbances, DISTURBANCES)
     plants = _subset("--plants", a.plants, batch.PLANTS)
-    scenarios = batch.paper_matrix(
-        duration, trajectories, named("--controllers", a.controllers, CONTROLLERS),
-        disturbances, plants, base=a.config)
-    from wmr_mj import readings as rd
-
     names = [] if a.readings.strip() == "none" else _subset("--readings", a.readings, rd.NAMES)
     # Readings of the claim under the paper's disturbance: run only where the matrix has it.
-    extra = rd.readings_matrix(duration, trajectories, names if "paper" in disturbances else [],
-                               plants, base=a.config)
-    hold(out)  # one paper command per folder at a time; released when the command returns
-    jobs = min(a.jobs or batch.default_jobs(), len(scenarios) + len(extra))
-    print(f"wmr-mj paper: {len(scenarios)} runs and {len(extra)} readings of {duration:g} s on "
-          f"{jobs} worker(s) -> {out}", file=sys.stderr)
-    t0 = time.perf_counter()
-    every = batch.run_batch(scenarios + [sc for _, sc in extra], out, jobs,
-                            batch.BatchProgress())
-    wall = time.perf_counter() - t0
+    names = names if "paper" in disturbances else []
+    # Counted before any scenario is resolved: plugins can make the axes long.
+    n = (batch.count_matrix(trajectories, controllers, disturbances, plants)
+         + len(trajectories) * len(names) * len(plants))
+    if n > a.max_runs:
+        raise InputError("paper", f"{n} runs", f"at most {a.max_runs} runs (--max-runs N "
+                         "allows more)")
+    scenarios = batch.paper_matrix(duration, trajectories, controllers, disturbances, plants,
+                                   base=a.config)
+    extra = rd.readings_matrix(duration, trajectories, names, plants, base=a.config)
+    every_sc = scenarios + [sc for _, sc in extra]
+    jobs = min(a.jobs or default_jobs(), len(every_sc))
+    backend, where = open_backend(a.scheduler, a.scheduler_timeout, jobs)
+    try:
+        # Once the backend is known to work, so that a refusal leaves no folder behind. One
+        # paper command per folder at a time; released when the command returns.
+        hold(out)
+        print(f"wmr-mj paper: {len(scenarios)} runs and {len(extra)} readings of {duration:g} s "
+              f"on {where} -> {out}", file=sys.stderr, flush=True)
+        stats = Stats()
+        progress = Progress(costs={label(sc): batch.expected_cost(sc) for sc in every_sc})
+        every = batch.run_batch(every_sc, out, report=progress, backend=backend, stats=stats)
+    finally:
+        close_backend(backend)
+    wall = stats.wall_s
     rows = every[:len(scenarios)]
     reading_rows = [{"reading": r.name, **row} for (r, _), row in zip(extra,
                                                                      every[len(scenarios):],
@@ -334,15 +382,64 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     write_report(out, rows, duration, {"wall_s": wall, "jobs": jobs}, obstacles,
                  readings=reading_rows)
     n_div = sum(r["status"] == "diverged" for r in rows)
-    print(f"{len(rows)} runs ({n_div} diverged) in {wall:.0f} s. Report: {out / 'report.md'}; "
-          f"figures: {out / 'figures'}; replay: wmr-mj replay {out / 'paper.rrd'}")
-    return 0
+    n_err = sum(r["status"] == "error" for r in every)
+    print(f"{len(rows)} runs ({n_div} diverged, {n_err} failed) in {wall:.0f} s. Report: "
+          f"{out / 'report.md'}; figures: {out / 'figures'}; replay: wmr-mj replay "
+          f"{out / 'paper.rrd'}")
+    # A run that failed (status "error", its reason on stderr) is a row, and the exit status 1.
+    return 1 if n_err else 0
 
 
 def _cmd_sweep(a: argparse.Namespace) -> int:
     from wmr_mj import sweep
+    from wmr_mj.engine import close_backend, default_jobs, expected_cost, open_backend
+    from wmr_mj.metrics import METRIC_KEYS
+    from wmr_mj.progress import Progress
+    from wmr_mj.studies import STUDIES
 
-    return sweep.run(a)
+    study = STUDIES[a.study] if a.study else None
+    metric = a.metric or (study.metric if study else sweep.DEFAULT_METRIC)
+    if metric not in METRIC_KEYS:
+        raise InputError("--metric", metric, f"one of {', '.join(METRIC_KEYS)}")
+    # Counted from the text of the axes, before any range is expanded or scenario resolved.
+    params = [sweep.parse_param(item, a.max_runs) for item in a.param]
+    study_axes = [sweep.parse_param(x, a.max_runs) for x in study.axes] if study else []
+    axes = sweep.merge_axes(study_axes, params)
+    sweep.check_run_count(axes, a.repeats, a.max_runs)
+    out = Path(a.out) if a.out else (
+        sweep.DEFAULT_OUT.with_name(f"{sweep.DEFAULT_OUT.name}-{study.name}") if study
+        else sweep.DEFAULT_OUT)
+    check_out_dir(out, files=("sweep.csv", "sweep.png", "study.md"))
+    tasks = sweep.plan_grid(axes, a.config, study.base if study else None, a.repeats)
+    n_comb = len(tasks) // a.repeats
+    jobs = a.jobs or default_jobs()
+    backend, where = open_backend(a.scheduler, a.scheduler_timeout, jobs)
+    stats: dict[str, int] = {}
+    try:
+        # Once everything is known to work, so that a refusal leaves no folder behind. One sweep
+        # per folder at a time; the CLI releases it when the command returns.
+        hold(out)
+        print(f"wmr-mj sweep: {len(tasks)} runs ({n_comb} combinations x {a.repeats} "
+              f"repeat(s)) on {where} -> {out}", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        progress = Progress(costs={t.name: expected_cost(t.scenario) for t in tasks})
+        client = getattr(backend, "client", None)
+        rows = sweep.run_sweep(tasks, out, jobs=jobs if client is None else 1, client=client,
+                               rerun=a.rerun, report=progress, stats=stats)
+    finally:
+        close_backend(backend)
+    wall = time.perf_counter() - t0
+    sweep.write_csv(out / "sweep.csv", axes, rows)
+    sweep.plot_sweep(out / "sweep.png", axes, rows, metric)
+    extra = ""
+    if study is not None:
+        path = study.write_report(out, axes, tasks, rows, wall, stats)
+        extra = f", {path}"
+    n_div = sum(r["status"] == "diverged" for r in rows)
+    n_err = sum(r["status"] == "error" for r in rows)
+    print(f"{len(rows)} runs ({n_div} diverged, {n_err} failed) in {wall:.0f} s: "
+          f"{out / 'sweep.csv'}, {out / 'sweep.png'}{extra}")
+    return 1 if n_err else 0
 
 
 def _cmd_plan(a: argparse.Namespace) -> int:

@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from wmr_mj.sweep import Axis, Task
+    from wmr_mj.sweep.grid import Axis
+    from wmr_mj.sweep.plan import Task
 
 
 def _fmt(v: float | None, digits: int = 3) -> str:

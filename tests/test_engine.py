@@ -1,0 +1,291 @@
+"""The one executor of `paper` and `sweep` (wmr_mj/engine.py): the error policy, a dead pool
+worker, a Dask cluster started with `dask scheduler` / `dask worker` on 127.0.0.1 (the paper's
+rows identical to the local pool's; a killed worker's runs redone), big grids refused within
+seconds, the progress line, and the newer scenario keys as sweep axes.
+
+Small on purpose: the analytic plant, runs of a fraction of a second.
+"""
+
+import csv
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import wmr_mj
+from wmr_mj.batch import paper_matrix, run_batch
+from wmr_mj.cli import main
+from wmr_mj.engine import Dask, Job, Pool, Serial, Stats, execute
+from wmr_mj.outputs.completeness import check_run
+from wmr_mj.progress import Progress
+from wmr_mj.registry import CONTROLLERS
+from wmr_mj.scenario import label, resolve
+
+CALM = {"plant": "analytic", "duration": 0.3, "trajectory.period": 360.0,
+        "disturbance.name": "none"}
+
+
+class Faulty:
+    """A controller that fails on purpose: raises, or kills its own process (once, or always)."""
+
+    def __init__(self, mode: str, marker: str) -> None:
+        self.name, self.mode, self.marker = "faulty", mode, marker
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, o, ref):
+        if self.mode == "raise":
+            raise RuntimeError("broken on purpose\nsecond line")
+        if self.mode == "kill" or (self.mode == "kill-once" and not Path(self.marker).exists()):
+            Path(self.marker).write_text("killed")
+            os.kill(os.getpid(), signal.SIGKILL)  # as the OOM killer would
+        return 0.0, 0.0
+
+
+def make_faulty(*, params, dt, mode: str = "raise", marker: str = ""):
+    return Faulty(mode, marker)
+
+
+@pytest.fixture
+def faulty():
+    wmr_mj.register_controller("faulty", make_faulty)
+    yield
+    CONTROLLERS.unregister("faulty")
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+# --- the error policy -------------------------------------------------------------------------
+
+def test_a_failing_run_is_an_error_row_and_the_batch_goes_on(tmp_path, faulty, capsys):
+    out = tmp_path / "s"
+    cfg = tmp_path / "base.toml"
+    cfg.write_text('plant = "analytic"\nduration = 0.3\n[trajectory]\nperiod = 360.0\n'
+                   '[disturbance]\nname = "none"\n')
+    assert main(["sweep", "--config", str(cfg), "--param", "controller.name=pd,faulty,afc",
+                 "--jobs", "1", "--out", str(out)]) == 1  # some failed: exit status 1
+    err = capsys.readouterr().err
+    rows = _rows(out / "sweep.csv")
+    assert [r["status"] for r in rows] == ["ok", "error", "ok"]
+    assert rows[1]["rms_pos"] == ""
+    line = next(ln for ln in err.splitlines() if "controller.name=faulty" in ln)
+    assert "RuntimeError: broken on purpose second line" in line  # one line
+    # Not taken for a finished run: the next invocation tries it again, and only it.
+    assert main(["sweep", "--config", str(cfg), "--param", "controller.name=pd,faulty,afc",
+                 "--jobs", "1", "--out", str(out)]) == 1
+    assert "2 already complete" in capsys.readouterr().err
+
+
+def test_paper_reports_a_failed_run_as_a_row(tmp_path, faulty, capsys):
+    out = tmp_path / "p"
+    assert main(["paper", "--duration", "0.3", "--trajectories", "circle", "--controllers",
+                 "pd,faulty", "--disturbances", "none", "--plants", "analytic", "--readings",
+                 "none", "--jobs", "1", "--out", str(out)]) == 1
+    rows = {r["controller"]: r for r in _rows(out / "summary.csv")}
+    assert rows["pd"]["status"] == "ok" and rows["faulty"]["status"] == "error"
+    assert "| error |" in (out / "report.md").read_text()
+    assert "broken on purpose" in capsys.readouterr().err
+
+
+def test_a_dead_pool_worker_is_replaced_and_its_runs_redone(tmp_path, faulty, capsys):
+    def sc(mode, marker=""):
+        return resolve(overrides={**CALM, "controller.name": "faulty",
+                                  "controller.mode": mode, "controller.marker": marker})
+
+    once = sc("kill-once", str(tmp_path / "once"))
+    always = sc("kill", str(tmp_path / "always"))
+    pd = resolve(overrides={**CALM, "controller.name": "pd"})
+    jobs = [Job("once", once), Job("always", always), Job("pd", pd)]
+    stats = Stats()
+    docs = execute(jobs, tmp_path / "out", Pool(2), rerun=False, stats=stats)
+    assert (tmp_path / "once").exists()  # it did kill its worker the first time
+    assert [d["status"] for d in docs] == ["ok", "error", "ok"]
+    assert "its worker process died each of the 2 times it ran alone" in docs[1]["reason"]
+    assert "each in a worker of its own" in capsys.readouterr().err
+    for name in ("once", "pd"):
+        assert check_run(tmp_path / "out" / name, dict(jobs[0 if name == "once" else 2].scenario),
+                         rerun=False).doc is not None
+    assert check_run(tmp_path / "out" / "always", always, rerun=False).doc is None
+
+
+def test_longest_first_on_every_backend(tmp_path):
+    runs = [resolve(overrides={**CALM, "duration": d}) for d in (0.1, 0.3, 0.2)]
+    stats = Stats()
+    execute([Job(f"d{sc['duration']}", sc) for sc in runs], tmp_path, Serial(), rerun=False,
+            stats=stats)
+    assert [s[0] for s in stats.spans] == ["d0.3", "d0.2", "d0.1"]
+
+
+# --- Dask: `dask scheduler` and `dask worker` on 127.0.0.1 -----------------------------------
+
+@pytest.fixture(scope="module")
+def dask_cli(tmp_path_factory):
+    """A scheduler and two single-threaded workers, started as a user would (docs/scale.md)."""
+    pytest.importorskip("distributed")
+    d = tmp_path_factory.mktemp("dask")
+    sf = d / "scheduler.json"
+    exe = str(Path(sys.executable).with_name("dask"))
+    procs = [subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sf)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        t0 = time.monotonic()
+        while not sf.exists() and time.monotonic() - t0 < 60:
+            time.sleep(0.1)
+        address = json.loads(sf.read_text())["address"]
+        procs.append(subprocess.Popen([exe, "worker", address, "--nworkers", "2", "--nthreads",
+                                       "1", "--host", "127.0.0.1", "--no-dashboard"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout=30) as c:
+            c.wait_for_workers(2, timeout=90)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+PAPER_SUBSET = ["paper", "--duration", "0.5", "--trajectories", "circle", "--controllers",
+                "pd,pd-afc", "--disturbances", "none,feasible", "--plants", "analytic",
+                "--readings", "none"]
+# Columns that depend on the run alone (not on where or when it ran).
+DETERMINISTIC = ("trajectory", "controller", "disturbance", "plant", "status", "rms_x", "rms_y",
+                 "rms_pos", "max_pos", "effort_rms", "disturbance_estimate_rms", "diverged_at")
+
+
+def test_paper_on_a_dask_cluster_gives_the_local_pools_rows(tmp_path, dask_cli):
+    assert main([*PAPER_SUBSET, "--jobs", "2", "--out", str(tmp_path / "local")]) == 0
+    assert main([*PAPER_SUBSET, "--scheduler", dask_cli, "--out", str(tmp_path / "dask")]) == 0
+    local, remote = (_rows(tmp_path / n / "summary.csv") for n in ("local", "dask"))
+    assert len(local) == 4 and all(r["status"] == "ok" for r in local)
+    assert [{k: r[k] for k in DETERMINISTIC} for r in remote] == [
+        {k: r[k] for k in DETERMINISTIC} for r in local]
+    assert (tmp_path / "dask" / "paper.rrd").stat().st_size > 0
+    for sc in paper_matrix(0.5, ("circle",), ("pd",), ("none",), ("analytic",)):
+        assert (tmp_path / "dask" / label(sc) / "run.rrd").exists()  # the files came back
+
+
+def test_a_killed_dask_worker_has_its_runs_redone_and_nothing_half_written(tmp_path, dask_cli):
+    from distributed import Client
+
+    # Runs of about a second, so that one is in flight when its worker is killed.
+    runs = paper_matrix(30.0, ("circle",), ("pd", "afc", "pd-afc"), ("none",), ("analytic",))
+    killed = []
+    with Client(dask_cli, timeout=30) as client:
+        def report(done, total, what, row):
+            if row is not None and not killed:
+                busy = [w for w, keys in client.processing().items() if keys]
+                if busy:
+                    pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
+                    os.kill(pid, signal.SIGKILL)  # its nanny starts a fresh worker
+                    killed.append(pid)
+            # Whatever has been written by now is whole: every folder there passes the check.
+            for sc in runs:
+                d = tmp_path / "dask" / label(sc)
+                if (d / "metrics.json").exists():
+                    assert check_run(d, sc).doc is not None
+
+        rows = run_batch(runs, tmp_path / "dask", report=report, backend=Dask(client))
+        client.wait_for_workers(2, timeout=90)  # the nanny's fresh worker, for the next test
+    assert killed
+    assert [r["status"] for r in rows] == ["ok"] * len(runs)
+    local = run_batch(runs, tmp_path / "local", jobs=1)
+    assert [r["rms_pos"] for r in rows] == [r["rms_pos"] for r in local]
+    assert not [p for p in (tmp_path / "dask").rglob("*") if ".tmp" in p.name]
+
+
+# --- big grids --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("params,count", [
+    (["disturbance.amplitude=1:2:lin:1000", "robot.m=1:2:lin:1000"], "1000000 runs"),
+    (["disturbance.amplitude=1:2:lin:1000000"], "1000000 values"),
+])
+def test_a_million_run_grid_is_refused_within_seconds(tmp_path, capsys, params, count):
+    t0 = time.perf_counter()
+    args = [x for p in params for x in ("--param", p)]
+    assert main(["sweep", *args, "--out", str(tmp_path / "s")]) == 2
+    assert time.perf_counter() - t0 < 5
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and count in err[0] and "--max-runs" in err[0]
+    assert not (tmp_path / "s").exists()
+
+
+def test_paper_counts_its_runs_before_resolving_them(tmp_path, capsys):
+    assert main(["paper", "--max-runs", "10", "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "paper: got '" in err[0] and "at most 10 runs" in err[0]
+    assert not (tmp_path / "p").exists()
+
+
+# --- progress ---------------------------------------------------------------------------------
+
+def test_progress_shows_done_total_and_an_eta_on_a_terminal_only():
+    doc = {"status": "ok", "metrics": {"rms_pos": 0.0123}}
+    for tty in (True, False):
+        buf = io.StringIO()
+        p = Progress(buf, costs={"a": 3.0, "b": 1.0}, tty=tty)
+        p(0, 2, "0 already complete", None)
+        p.plan(["a", "b"])
+        p(1, 2, "a", doc)
+        p(2, 2, "b", doc)
+        lines = buf.getvalue().splitlines()
+        if tty:
+            assert lines[1].startswith("[1/2] a: ok, rms_pos=0.0123 m") and "ETA" in lines[1]
+            assert lines[2].startswith("[2/2] b: ok") and "ETA" not in lines[2]
+        else:
+            assert lines == ["[0/2] 0 already complete"]  # quiet in a pipe
+
+
+# --- the newer keys sweep like any other -------------------------------------------------------
+
+@pytest.mark.parametrize("param", [
+    "controller.afc_loop=sampled,algebraic",
+    "controller.inertia.kind=fuzzy,model",
+    # A kind with a key of its own (constant: value) is swept as a whole table.
+    'controller.inertia={kind="fuzzy"},{kind="constant",value=0.2},{kind="model"}',
+    "disturbance.mode=both,common,differential",
+    "disturbance.name=none,paper,feasible",
+    "controller.name=pd-afc,smc,dob",
+])
+def test_newer_keys_are_sweep_axes(tmp_path, param, capsys):
+    cfg = tmp_path / "base.toml"
+    cfg.write_text('plant = "analytic"\nduration = 0.2\n[trajectory]\nperiod = 360.0\n'
+                   '[controller]\nname = "pd-afc"\n')
+    if param.startswith("controller.name"):
+        cfg.write_text(cfg.read_text().replace('[controller]\nname = "pd-afc"\n', ""))
+    out = tmp_path / "s"
+    assert main(["sweep", "--config", str(cfg), "--param", param, "--jobs", "1",
+                 "--out", str(out)]) == 0, capsys.readouterr().err
+    key, _, values = param.partition("=")
+    rows = _rows(out / "sweep.csv")
+    assert all(r["status"] == "ok" for r in rows)
+    if "{" in values:
+        kinds = [json.loads((out / r["run"] / "metrics.json").read_text())["scenario"][
+            "controller"]["inertia"]["kind"] for r in rows]
+        assert kinds == ["fuzzy", "constant", "model"]
+        return
+    assert [r[key] for r in rows] == values.split(",")
+    for r in rows:
+        sc = json.loads((out / r["run"] / "metrics.json").read_text())["scenario"]
+        node = sc
+        for part in key.split("."):
+            node = node[part]
+        assert node == r[key]
+    # Each value made a run of its own.
+    assert len({r["rms_pos"] for r in rows}) == len(rows)
