@@ -29,10 +29,13 @@ a neighbour's burst of load slows both sides of a ratio alike.
 4. output cost: in that same child, the time of `atomic_savez` (timeseries.npz) and
    `record_runs` (run.rrd, without the first import of rerun, timed apart) against the run's
    loop time.
-5. parallel efficiency: the paper matrix (36 runs) through `wmr_mj.batch.run_batch`, first with
-   jobs=1 in this process (the sum of the runs' single-core times, from the batch's progress
-   callback), then with jobs=2 (wall time, worker start-up included). The figures, report and
-   paper.rrd that `wmr-mj paper` writes after its runs (about 10 s, one core) are not in it.
+5. parallel efficiency: the paper matrix (36 runs) through the engine (`wmr_mj.engine.execute`),
+   first serially in this process (the sum of the runs' single-core times, from the engine's
+   per-run spans), then on a pool of --jobs workers (wall time, worker start-up included), with
+   where the workers' time went (process start, kernels loaded, loops, building and writing,
+   the idle tail) and the target wall <= 1.1 x (sum of loop times / workers). The figures,
+   report and paper.rrd that `wmr-mj paper` writes after its runs are timed apart (one core).
+   `--only parallel --trajectories circle --matrix-duration 60` measures a subset.
 6. video: `render_video` (the whole call: scene lines, text, H.264 encoding) per frame against
    `mujoco.Renderer` alone (mj_forward, update_scene, render) on the same frames, size and options.
 7. the algebraic AFC loop: `run_loop` (compiled) with controller.afc_loop = "algebraic" against
@@ -102,7 +105,8 @@ BENCH_OVERRIDES: dict[str, Any] = {
 TARGETS = {
     "loop_over_mj_step": ("<=", 1.5),
     "mujoco_over_analytic": (">=", 3.0),
-    "parallel_efficiency": (">=", 0.8),
+    "parallel_efficiency": (">=", 0.9),
+    "wall_over_loop_bound": ("<=", 1.0),
     "peak_rss_mb": ("<", 400.0),
     "output_over_loop": ("<", 0.05),
     "video_over_renderer": ("<=", 1.5),
@@ -377,45 +381,137 @@ def measure_run(duration: float) -> dict[str, Any]:
 
 # --- 5: parallel efficiency of the paper matrix -------------------------------------------------
 
-def bench_matrix(duration: float) -> list[dict[str, Any]]:
-    """The paper matrix itself (36 runs): the target is `wmr-mj paper`'s efficiency. Its runs
-    are short now (0.2-7 s each at 360 s), so a smaller matrix would mostly measure the workers'
-    start-up (about 1.5 s each: imports, numba's cache, rerun), which a real matrix pays once."""
+def bench_matrix(duration: float, subset: dict[str, list[str] | None] | None = None
+                 ) -> list[dict[str, Any]]:
+    """The paper matrix itself (its 36 runs: the disturbances none and paper): the target is
+    `wmr-mj paper`'s efficiency. A smaller matrix (`subset`) mostly measures the workers'
+    start-up, which a real matrix pays once."""
     from wmr_mj.batch import paper_matrix
 
-    return paper_matrix(duration)
+    sub = {"disturbances": ["none", "paper"], **{k: v for k, v in (subset or {}).items() if v}}
+    kw = {k: v for k, v in sub.items() if k != "plants"}
+    return paper_matrix(duration, **kw, plants=sub.get("plants") or ("mujoco", "analytic"))
 
 
-def measure_parallel(duration: float, jobs: int = 2) -> dict[str, Any]:
+def _loop_s(doc: dict[str, Any]) -> tuple[float, float]:
+    """(the loop's time without its kernels' one-time load, that load), from a metrics.json."""
+    t = doc.get("timing") or {}
+    compile_s = float(t.get("compile_s") or 0.0)
+    return float(t.get("wall_s") or 0.0) - compile_s, compile_s
+
+
+def _timed_report(out: Path, scenarios: list[dict[str, Any]], rows: list[dict[str, Any]],
+                  duration: float) -> dict[str, float]:
+    """write_report as `wmr-mj paper` calls it, timed; paper.rrd (record_runs) apart."""
+    import wmr_mj.outputs.recording as recording
+    import wmr_mj.outputs.report as report
+    from wmr_mj.environment.registry import make_environment
+
+    spent = {"paper_rrd_s": 0.0}
+    real = report.record_runs if hasattr(report, "record_runs") else recording.record_runs
+
+    def record_runs(*args: Any, **kw: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return real(*args, **kw)
+        finally:
+            spent["paper_rrd_s"] += time.perf_counter() - t0
+
+    recording.record_runs = record_runs
+    obstacles = {}
+    for sc in scenarios:
+        env = make_environment(sc)
+        if env is not None:
+            obstacles[sc["trajectory"]["name"]] = env.obstacle_dicts()
+    t0 = time.perf_counter()
+    try:
+        report.write_report(out, rows, duration, {"wall_s": 0.0, "jobs": 2}, obstacles)
+    finally:
+        recording.record_runs = real
+    total = time.perf_counter() - t0
+    return {"report_s": total, "paper_rrd_s": spent["paper_rrd_s"],
+            "figures_and_report_md_s": total - spent["paper_rrd_s"]}
+
+
+def _breakdown(stats: Any, docs: list[dict[str, Any]], names: list[str], wall: float,
+               jobs: int) -> dict[str, Any]:
+    """Where the parallel wall time went, per worker: waiting for its process to start and its
+    first run to arrive, its runs (the loops, their kernels' one-time loads, the rest: building,
+    writing), the gaps between runs, and the idle tail after its last run (the order's cost)."""
+    by_name = dict(zip(names, docs, strict=True))
+    t0 = stats.started_at
+    workers: dict[str, dict[str, float]] = {}
+    for name, worker, start, end, _cpu in sorted(stats.spans, key=lambda s: s[2]):
+        w = workers.setdefault(worker, {"start_s": start - t0, "runs": 0, "run_s": 0.0,
+                                        "loop_s": 0.0, "kernel_load_s": 0.0, "gaps_s": 0.0,
+                                        "last_end": start})
+        loop, comp = _loop_s(by_name[name])
+        w["gaps_s"] += max(0.0, start - w["last_end"])
+        w["runs"] += 1
+        w["run_s"] += end - start
+        w["loop_s"] += loop
+        w["kernel_load_s"] += comp
+        w["last_end"] = end
+    for w in workers.values():
+        w["tail_idle_s"] = t0 + wall - w.pop("last_end")
+    idle_workers = max(0, jobs - len(workers))
+    tot = {k: sum(w[k] for w in workers.values())
+           for k in ("start_s", "run_s", "loop_s", "kernel_load_s", "gaps_s", "tail_idle_s")}
+    tot["run_other_s"] = tot["run_s"] - tot["loop_s"] - tot["kernel_load_s"]
+    tot["never_used_workers"] = idle_workers
+    return {"workers": workers, "totals": tot,
+            "note": "start_s: process start, imports and the resume check until a worker's "
+                    "first run began; kernel_load_s: numba's cached kernels loaded by a "
+                    "worker's first run of each kind; run_other_s: building and writing each "
+                    "run; gaps_s: between runs on a worker; tail_idle_s: idle after its last "
+                    "run until the batch ended (the order's cost)"}
+
+
+def measure_parallel(duration: float, jobs: int = 2,
+                     subset: dict[str, list[str] | None] | None = None) -> dict[str, Any]:
     from wmr_mj.batch import run_batch
+    from wmr_mj.engine import Job as EJob
+    from wmr_mj.engine import Pool, Serial, Stats, execute
+    from wmr_mj.scenario import label
 
-    scenarios = bench_matrix(duration)
-    times: list[float] = []
-    started = [0.0]
-
-    def report(done: int, total: int, what: str, row: dict[str, Any] | None) -> None:
-        # jobs=1 calls this before ("running ...", no row) and after (with its row) each run.
-        if row is None and what.startswith("running"):
-            started[0] = time.perf_counter()
-        elif row is not None:
-            times.append(time.perf_counter() - started[0])
-
+    scenarios = bench_matrix(duration, subset)
+    names = [label(sc) for sc in scenarios]
     with tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
+        serial = Stats()
         t0 = time.perf_counter()
-        run_batch(scenarios, Path(tmp) / "serial", jobs=1, report=report)
+        serial_docs = execute([EJob(n, sc) for n, sc in zip(names, scenarios, strict=True)],
+                              Path(tmp) / "serial", Serial(), stats=serial)
         serial_wall = time.perf_counter() - t0
+        times = [end - start for _, _, start, end, _ in serial.spans]
+        serial_cpu = sum(cpu for *_, cpu in serial.spans)
+        par = Stats()
         t0 = time.perf_counter()
-        run_batch(scenarios, Path(tmp) / "parallel", jobs=jobs)
+        rows = run_batch(scenarios, Path(tmp) / "parallel", backend=Pool(jobs), stats=par)
         parallel_wall = time.perf_counter() - t0
+        from wmr_mj.outputs.completeness import read_metrics
+
+        par_docs = [read_metrics(Path(tmp) / "parallel" / n) for n in names]
+        report = _timed_report(Path(tmp) / "parallel", scenarios, rows, duration)
     single = sum(times)
+    loop_sum = sum(_loop_s(d)[0] for d in serial_docs)
+    bound = 1.1 * loop_sum / jobs
     return {
-        "what": f"the paper matrix, {len(scenarios)} runs of {duration:g} s, by run_batch: "
-                f"jobs=1 in this process (per-run times), then jobs={jobs} (wall, worker "
-                "start-up included)",
-        "runs": len(scenarios), "duration": duration, "jobs": jobs,
+        "what": f"the paper matrix, {len(scenarios)} runs of {duration:g} s, through the engine: "
+                f"in this process (per-run times), then on a pool of {jobs} (wall, worker "
+                "start-up included); then the report as `paper` writes it, timed apart",
+        "runs": len(scenarios), "duration": duration, "jobs": jobs, "subset": subset or {},
         "single_core_run_s": times, "sum_single_core_s": single, "serial_wall_s": serial_wall,
+        "sum_loop_s": loop_sum,
+        # CPU of every thread of the process during the serial runs: above their wall time,
+        # the runs used a second core (threads of the libraries), which a busy pool lacks.
+        "serial_cpu_s": serial_cpu, "serial_cpu_over_wall": serial_cpu / single,
+        "parallel_cpu_s": sum(cpu for *_, cpu in par.spans),
         "parallel_wall_s": parallel_wall,
         "parallel_efficiency": single / (jobs * parallel_wall),
+        "wall_over_loop_bound": parallel_wall / bound,
+        "loop_bound_s": bound,
+        **report,
+        "breakdown": _breakdown(par, par_docs, names, parallel_wall, jobs),
     }
 
 
@@ -569,9 +665,19 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
         ]
     if "parallel" in results:
         par = results["parallel"]
-        rows.append((f"parallel efficiency ({par['jobs']} jobs)", "parallel_efficiency",
-                     par["parallel_efficiency"],
-                     f"sum {par['sum_single_core_s']:.1f} s, wall {par['parallel_wall_s']:.1f} s"))
+        b = par["breakdown"]["totals"]
+        rows += [
+            (f"parallel efficiency ({par['jobs']} jobs)", "parallel_efficiency",
+             par["parallel_efficiency"],
+             f"sum {par['sum_single_core_s']:.1f} s, wall {par['parallel_wall_s']:.1f} s"),
+            ("wall / (1.1 x loops / jobs)", "wall_over_loop_bound", par["wall_over_loop_bound"],
+             f"loops {par['sum_loop_s']:.1f} s; the report {par['report_s']:.1f} s apart "
+             f"(paper.rrd {par['paper_rrd_s']:.1f} s)"),
+            ("  where the workers' time went (s)", None, par["parallel_wall_s"] * par["jobs"],
+             f"start {b['start_s']:.1f}, loops {b['loop_s']:.1f}, kernel load "
+             f"{b['kernel_load_s']:.1f}, build+write {b['run_other_s']:.1f}, gaps "
+             f"{b['gaps_s']:.1f}, idle tail {b['tail_idle_s']:.1f}"),
+        ]
     if "run" in results:
         run = results["run"]
         rows += [
@@ -638,16 +744,28 @@ def table(results: dict[str, Any]) -> tuple[str, dict[str, Any]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller samples, about 40 s")
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"),
-                    help="where to write the results (default bench/results.json)")
+    ap.add_argument("--out", help="where to write the results (default bench/results.json)")
     ap.add_argument("--only", metavar="CASE[,CASE]",
                     help=f"measure only these of {','.join(CASES)}; the others' entries in --out "
                          "are kept")
     ap.add_argument("--child-run", nargs=2, metavar=("DURATION", "DIR"), help=argparse.SUPPRESS)
+    ap.add_argument("--jobs", type=int, default=2, help="workers of the parallel figure")
+    ap.add_argument("--matrix-duration", type=float,
+                    help="seconds per run of the parallel figure (default 360, 60 with --quick)")
+    for kind in ("trajectories", "controllers", "disturbances", "plants"):
+        ap.add_argument(f"--{kind}", help=f"the parallel figure on a subset of the matrix's "
+                                          f"{kind} (comma-separated; its results go to "
+                                          f"bench/results-partial.json unless --out says)")
     a = ap.parse_args(argv)
+    subset = {k: getattr(a, k).split(",") for k in ("trajectories", "controllers",
+                                                     "disturbances", "plants")
+              if getattr(a, k)}
     if a.child_run:
         child_run(float(a.child_run[0]), a.child_run[1])
         return 0
+    # A subset of the matrix never stands for the matrix's own figure.
+    a.out = a.out or str(ROOT / "bench" / ("results-partial.json" if subset or a.matrix_duration
+                                           or a.jobs != 2 else "results.json"))
     plan = ({"rounds": 7, "steps": 2000, "matrix_s": 60.0, "video_s": 6.0} if a.quick else
             {"rounds": 15, "steps": 4000, "matrix_s": 360.0, "video_s": 10.0})
     t_all = time.perf_counter()
@@ -657,7 +775,8 @@ def main(argv: list[str] | None = None) -> int:
              ("loop", lambda: measure_loop(plan["rounds"], plan["steps"])),
              ("video", lambda: measure_video(plan["video_s"])),
              ("algebraic", lambda: measure_algebraic(plan["rounds"], plan["steps"])),
-             ("parallel", lambda: measure_parallel(plan["matrix_s"])),
+             ("parallel", lambda: measure_parallel(a.matrix_duration or plan["matrix_s"],
+                                                    a.jobs, subset)),
              ("plan", lambda: measure_plan(3 if a.quick else 5)),
              ("gym", lambda: measure_gym(plan["rounds"], plan["steps"])),
              ("laser", lambda: measure_laser(plan["rounds"], plan["steps"]))]

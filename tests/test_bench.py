@@ -107,7 +107,11 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
         "run": {"peak_rss_mb": 1.0, "output_over_loop": 0.5, "npz_s": 1.0, "rrd_s": 0.1,
                 "loop_s": 2.2, "run_scenario_s": 3.5},
         "parallel": {"jobs": 2, "parallel_efficiency": 0.9, "sum_single_core_s": 9.0,
-                     "parallel_wall_s": 5.0},
+                     "parallel_wall_s": 5.0, "wall_over_loop_bound": 1.2, "sum_loop_s": 8.0,
+                     "report_s": 2.0, "paper_rrd_s": 0.5,
+                     "breakdown": {"totals": dict.fromkeys(
+                         ("start_s", "loop_s", "kernel_load_s", "run_other_s", "gaps_s",
+                          "tail_idle_s"), 1.0)}},
         "video": {"video_over_renderer": 1.2, "render_video_s_per_frame": 0.02,
                   "renderer_alone_s_per_frame": 0.016},
         "algebraic": {k: v for p in ("analytic", "mujoco")
@@ -137,6 +141,22 @@ def test_bench_laser_figure_is_a_ratio_of_loops_with_and_without_it():
     assert math.isfinite(doc["laser_over_loop"])
     text, summary = bench.table({"laser": doc})  # one case alone (--only laser)
     assert set(summary) == {"laser_over_loop"} and "laser / loop time" in text
+
+
+def test_bench_parallel_figure_on_a_subset_says_where_the_time_went():
+    bench = _bench()
+    doc = bench.measure_parallel(0.5, 2, {"trajectories": ["circle"], "controllers": ["pd", "afc"],
+                                          "disturbances": ["none"], "plants": ["analytic"]})
+    assert doc["runs"] == 2 and len(doc["single_core_run_s"]) == 2
+    assert 0 < doc["parallel_efficiency"] and doc["sum_loop_s"] <= doc["sum_single_core_s"]
+    b = doc["breakdown"]
+    assert sum(w["runs"] for w in b["workers"].values()) == 2
+    t = b["totals"]
+    # Every second of the workers' time is in one of the parts (the never-used workers aside).
+    used = len(b["workers"])
+    parts = t["start_s"] + t["run_s"] + t["gaps_s"] + t["tail_idle_s"]
+    assert parts == pytest.approx(used * doc["parallel_wall_s"], rel=0.05, abs=0.2)
+    assert doc["report_s"] >= doc["paper_rrd_s"] > 0
 
 
 def test_bench_algebraic_figures_are_ratios_per_plant():

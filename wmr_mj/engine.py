@@ -100,6 +100,7 @@ class Stats:
     ran: int = 0
     failed: int = 0
     wall_s: float = 0.0
+    started_at: float = 0.0  # time.time() when the batch began, the spans' clock
     # (job name, worker id, start, end): time.time() on the worker, seconds
     spans: list[tuple[str, str, float, float]] = field(default_factory=list)
 
@@ -340,6 +341,7 @@ def _execute(jobs: Sequence[Job], out: Path, backend: Backend, rerun: bool,
     from wmr_mj.outputs.completeness import check_run
 
     t0 = time.perf_counter()
+    stats.started_at = time.time()
     docs: list[dict[str, Any] | None] = [None] * len(jobs)
     todo: list[int] = []
     redo: list[str] = []
