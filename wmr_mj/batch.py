@@ -99,5 +99,5 @@ def run_batch(scenarios: list[dict[str, Any]], out: Path, jobs: int = 1,
     if backend is None:
         backend = Pool(jobs) if jobs > 1 else Serial()
     docs = execute([Job(label(sc), sc) for sc in scenarios], out, backend, rerun=True,
-                   report=report, stats=stats)
+                   report=report, stats=stats, who="wmr-mj paper")
     return [summary_row(sc, d) for sc, d in zip(scenarios, docs, strict=True)]

@@ -364,6 +364,9 @@ def _cmd_paper(a: argparse.Namespace) -> int:
         stats = Stats()
         progress = Progress(costs={label(sc): batch.expected_cost(sc) for sc in every_sc})
         every = batch.run_batch(every_sc, out, report=progress, backend=backend, stats=stats)
+        # The report names the workers the runs had: a cluster's, not this machine's cores.
+        if a.scheduler:
+            jobs = len({span[1] for span in stats.spans}) or jobs  # span[1]: the worker
     finally:
         close_backend(backend)
     wall = stats.wall_s

@@ -101,8 +101,9 @@ class Stats:
     failed: int = 0
     wall_s: float = 0.0
     started_at: float = 0.0  # time.time() when the batch began, the spans' clock
-    # (job name, worker id, start, end): time.time() on the worker, seconds
-    spans: list[tuple[str, str, float, float]] = field(default_factory=list)
+    # (job name, worker id, start, end, CPU s of the worker's process, all its threads):
+    # time.time() on the worker, seconds
+    spans: list[tuple[str, str, float, float, float]] = field(default_factory=list)
 
 
 def error_doc(exc: BaseException | str) -> dict[str, Any]:
@@ -123,9 +124,9 @@ def _run_here(sc: dict[str, Any], run_dir: str, rerun: bool) -> tuple[dict[str, 
     """Pool worker (or this process): run into run_dir on this machine's file system."""
     from wmr_mj.runner import run_scenario
 
-    t0 = time.time()
+    t0, c0 = time.time(), time.process_time()
     doc = _json_doc(run_scenario(sc, run_dir, rerun=rerun, progress=False))
-    return doc, [f"pid {os.getpid()}", t0, time.time()]
+    return doc, [f"pid {os.getpid()}", t0, time.time(), time.process_time() - c0]
 
 
 def _run_remote(sc: dict[str, Any], rerun: bool, registrations: list
@@ -140,11 +141,12 @@ def _run_remote(sc: dict[str, Any], rerun: bool, registrations: list
     from wmr_mj.runner import run_scenario
 
     replay(registrations)
-    t0 = time.time()
+    t0, c0 = time.time(), time.process_time()
     with tempfile.TemporaryDirectory(prefix="wmr-run-") as tmp:
         run_scenario(sc, tmp, rerun=rerun, progress=False)
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
-    return files, [f"{os.uname().nodename} pid {os.getpid()}", t0, time.time()]
+    return files, [f"{os.uname().nodename} pid {os.getpid()}", t0, time.time(),
+                   time.process_time() - c0]
 
 
 def store_files(run_dir: Path, files: dict[str, bytes]) -> dict[str, Any]:
@@ -320,24 +322,25 @@ Report = Callable[[int, int, str, "dict[str, Any] | None"], None]
 
 
 def execute(jobs: Sequence[Job], out: str | Path, backend: Backend, *, rerun: bool = True,
-            report: Report | None = None, stats: Stats | None = None
+            report: Report | None = None, stats: Stats | None = None, who: str = "wmr-mj"
             ) -> list[dict[str, Any]]:
     """Run every job into out/<name>/, skipping complete ones; return one document per job, in
     the order of `jobs` (metrics.json's document, or an "error" one).
 
     `report(done, total, what, doc)` hears each step: a note (doc None: "N already complete",
-    "redoing NAME (why)") and each finished run. `out` is held for the whole batch
+    "redoing NAME (why)") and each finished run; a failed run's reason goes to stderr as
+    `WHO: NAME: REASON`. `out` is held for the whole batch
     (outputs/folder.py). A run that ends "interrupted" in this machine's processes (Ctrl-C or
     SIGTERM reached its loop) stops the batch with KeyboardInterrupt.
     """
     from wmr_mj.outputs.folder import FolderLock
 
     with FolderLock(out):
-        return _execute(jobs, Path(out), backend, rerun, report, stats or Stats())
+        return _execute(jobs, Path(out), backend, rerun, report, stats or Stats(), who)
 
 
 def _execute(jobs: Sequence[Job], out: Path, backend: Backend, rerun: bool,
-             report: Report | None, stats: Stats) -> list[dict[str, Any]]:
+             report: Report | None, stats: Stats, who: str) -> list[dict[str, Any]]:
     from wmr_mj.outputs.completeness import check_run
 
     t0 = time.perf_counter()
@@ -380,7 +383,7 @@ def _execute(jobs: Sequence[Job], out: Path, backend: Backend, rerun: bool,
             if span is not None:
                 stats.spans.append((jobs[i].name, *span))
             if doc["status"] == "error":
-                print(f"wmr-mj: {jobs[i].name}: {doc['reason']}", file=sys.stderr, flush=True)
+                print(f"{who}: {jobs[i].name}: {doc['reason']}", file=sys.stderr, flush=True)
             if report:
                 report(done, len(jobs), jobs[i].name, doc)
             if doc["status"] == "interrupted":

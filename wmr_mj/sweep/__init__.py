@@ -67,7 +67,8 @@ def run_sweep(tasks: Sequence[Task], out: str | Path, *, jobs: int = 1, client: 
     st = Stats()
     try:
         docs = execute([Job(t.name, t.scenario) for t in tasks], out, backend, rerun=rerun,
-                       report=_Rows(report, tasks) if report is not None else None, stats=st)
+                       report=_Rows(report, tasks) if report is not None else None, stats=st,
+                       who="wmr-mj sweep")
     finally:
         if stats is not None:
             stats.update(resumed=st.resumed, ran=st.ran)
