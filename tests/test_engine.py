@@ -246,10 +246,10 @@ def test_progress_shows_done_total_and_an_eta_on_a_terminal_only():
         p(2, 2, "b", doc)
         lines = buf.getvalue().splitlines()
         if tty:
-            assert lines[1].startswith("[1/2] a: ok, rms_pos=0.0123 m") and "ETA" in lines[1]
-            assert lines[2].startswith("[2/2] b: ok") and "ETA" not in lines[2]
+            assert lines[1].startswith("[ 1/2] a: ok, rms_pos=0.0123 m") and "ETA" in lines[1]
+            assert lines[2].startswith("[ 2/2] b: ok") and "ETA" not in lines[2]
         else:
-            assert lines == ["[0/2] 0 already complete"]  # quiet in a pipe
+            assert lines == ["[ 0/2] 0 already complete"]  # quiet in a pipe
 
 
 # --- the newer keys sweep like any other -------------------------------------------------------

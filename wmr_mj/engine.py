@@ -210,7 +210,9 @@ def _pool(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, work
         terminate_pool(pool)
         raise
     if not broken:
-        pool.shutdown()
+        # Not waited for: the workers' exit (interpreter teardown, seconds on a loaded machine)
+        # overlaps what the command does next (the report); the pool's own thread joins them.
+        pool.shutdown(wait=False)
         return
     terminate_pool(pool)
     print(f"wmr-mj: a worker process died; running the {len(left)} unfinished run(s) again, "
@@ -264,7 +266,7 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
             terminate_pool(pool)
         raise
     for pool in idle:
-        pool.shutdown()
+        pool.shutdown(wait=False)
 
 
 def terminate_pool(pool: cf.ProcessPoolExecutor) -> None:

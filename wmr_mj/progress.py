@@ -86,7 +86,7 @@ class Progress:
         return rate * max(self.left, 0.0)
 
     def __call__(self, done: int, total: int, what: str, doc: Mapping[str, Any] | None) -> None:
-        width = len(str(total))
+        width = max(2, len(str(total)))  # `[ 7/36]`, as the lines always read
         if doc is None:
             print(f"[{done:>{width}}/{total}] {what}", file=self.stream, flush=True)
             return
