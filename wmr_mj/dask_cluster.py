@@ -1,4 +1,4 @@
-"""Reaching a Dask scheduler for `wmr-mj sweep --scheduler ADDRESS`, within a bounded time.
+"""Reaching a Dask scheduler for `wmr-mj sweep|paper --scheduler ADDRESS`, within a bounded time.
 
 `Client(address, timeout=T)` bounds only the TCP connect: a listener that accepts and never
 answers, or a service that is not Dask, can keep the Dask handshake waiting for minutes, and a

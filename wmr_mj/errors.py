@@ -61,10 +61,11 @@ MAX_JOBS = 256
 """Local worker processes of `paper` and `sweep` (`--jobs`): each is an interpreter with MuJoCo
 and numba loaded; a pool never has more workers than runs to do."""
 MAX_SCHEDULER_TIMEOUT = 60.0
-"""s: the longest `sweep --scheduler-timeout` (the wait for a Dask scheduler and a worker)."""
+"""s: the longest `sweep`/`paper --scheduler-timeout` (the wait for a Dask scheduler and a
+worker)."""
 MAX_RUNS = 10_000
-"""Runs of a sweep (combinations x repeats), counted before any is expanded; `--max-runs N`
-raises it."""
+"""Runs of a sweep (combinations x repeats) or of the paper matrix, counted before any is
+expanded; `--max-runs N` raises it."""
 MAX_GRID_CELLS = 4_000_000
 """Cells of a map's occupancy grid ((x_max - x_min) / resolution x (y_max - y_min) /
 resolution): the planner keeps a few arrays of its size (about 40 MB at this bound)."""
