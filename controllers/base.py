@@ -4,10 +4,10 @@ A controller turns one observation (what the sensors give) and one reference sam
 two wheel torques. It never sees the plant or the injected disturbance. It needs only
 `reset()` (called at the start of every run) and `step(obs, ref) -> (tau_r, tau_l)`.
 
-Any object with this interface runs: `run_loop` steps it in Python. The built-in cascade
-(controllers/tracking.py) on the built-in plants also runs compiled (wmr_mj/compiled_loop.py),
-with the same results to the bit; a controller of your own, or a subclass of the cascade, takes
-the Python loop.
+Any object with this interface runs: `run_loop` steps it in the Python loop. One that also
+offers its step as a kernel (`kernel()`, `constants`, `state`: docs/api.md, "Fast controllers:
+the kernel contract") runs compiled (wmr_mj/compiled_loop.py), with the same results to the bit,
+as the built-in cascade (controllers/tracking.py) and the rivals (controllers/rivals/) do.
 """
 
 from __future__ import annotations
@@ -34,7 +34,9 @@ class Controller(Protocol):
       plant's, calls plant.respond before step, and `resolve()` after a plant.refine that
       re-linearised (wmr_mj/loop.py);
     - `afc`: whether `disturbance_estimate_rms` is reported (by default: where the estimate has
-      a finite value).
+      a finite value);
+    - `kernel()`, `constants`, `state` (and `resolve_kernel()` with `needs_response`): the step
+      as a kernel, for the compiled loop (docs/api.md, "Fast controllers: the kernel contract").
     """
 
     def reset(self) -> None: ...

@@ -64,6 +64,7 @@ from wmr_mj.controllers.fuzzy_config import (  # noqa: F401  (part of this modul
     resolved_mf,
 )
 from wmr_mj.errors import MAX_TABLE_POINTS, MAX_UNIVERSE_POINTS, InputError
+from wmr_mj.jitable import jitable
 from wmr_mj.params import ReducedModel, RobotParams
 
 # The compiled table must reproduce scikit-fuzzy's compute() to this (kg·m²).
@@ -295,6 +296,7 @@ def _check_scale(scale: Any, field: str) -> float:
     return float(scale)
 
 
+@jitable
 def table_lookup(phi: float, lo: float, hi: float, gap_mid: float, inv_step: float,
                  i_max: int, segments) -> tuple[float, float]:
     """(INR, INL) at heading phi by linear interpolation in a table of segments (INR at the
@@ -316,7 +318,9 @@ def table_lookup(phi: float, lo: float, hi: float, gap_mid: float, inv_step: flo
         i = i_max
     f = s - i
     seg = segments[i]
-    return (seg[0] + seg[1] * f, seg[2] + seg[3] * f)
+    # float(): Python floats from a numpy table too, where the kernel runs as Python (the same
+    # values; compiled, a no-op).
+    return (float(seg[0]) + float(seg[1]) * f, float(seg[2]) + float(seg[3]) * f)
 
 
 class FuzzyInertia:

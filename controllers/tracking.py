@@ -34,10 +34,27 @@ from math import cos, sin
 from typing import Any
 
 from wmr_mj.checks import choice, number, zero_or_at_least
-from wmr_mj.controllers.inertia import INERTIA_TABLE, make_inertia
+from wmr_mj.controllers.inertia import INERTIA_TABLE, make_inertia, table_lookup
+from wmr_mj.controllers.kinematics import wheel_accelerations
 from wmr_mj.errors import MAX_MAGNITUDE, MIN_POSITIVE, InputError, is_number, within
+from wmr_mj.jitable import jitable
 from wmr_mj.params import ReducedModel, RobotParams
 from wmr_mj.plants.base import Observation
+from wmr_mj.schema import (
+    AL,
+    AR,
+    ESTIMATE_L,
+    ESTIMATE_R,
+    INERTIA_L,
+    INERTIA_R,
+    PHI,
+    PX,
+    PY,
+    TL,
+    TR,
+    WL,
+    WR,
+)
 
 FORMS = ("velocity", "position")
 AFC_LOOPS = ("sampled", "algebraic")
@@ -124,7 +141,7 @@ class TrackingController:
         self._inertia = value
         self._estimate_inertia = value.estimate  # bound once, called every step
         self._inx = float(getattr(value, "coupling", 0.0))
-        self._g = self.constants
+        self._g = self._cascade_constants()
 
     def reset(self) -> None:
         # cascade_step's state, in its order: primed, evx_prev, evy_prev, far, fal, er, el,
@@ -137,17 +154,37 @@ class TrackingController:
         self.estimate_r = self.estimate_l = nan
         self.inertia_r = self.inertia_l = nan
 
-    @property
-    def constants(self) -> tuple:
-        """cascade_step's constants, in its order (the compiled loop passes them as they are)."""
+    def _cascade_constants(self) -> tuple:
+        """cascade_step's constants, in its order."""
         return (self._r, self._b, self._d, self._half_r, self._kpx, self._kpy, self._kdx,
                 self._kdy, self.dt, self.ff, self._alpha, self.feedback, self._velocity, self.afc,
                 self.needs_response, self.afc_predict == "linear", self._inx)
 
     @property
+    def constants(self) -> tuple:
+        """The kernel's constants: cascade_step's, then table_lookup's arguments after phi (the
+        IN estimator's `table`)."""
+        return (self._g, *self._inertia.table)
+
+    @property
     def state(self) -> list[float]:
         """cascade_step's state (a list the step updates in place)."""
         return self._st
+
+    def kernel(self):
+        """The cascade's step as a kernel (docs/api.md, the kernel contract): `tracking_step`,
+        or None where the IN estimator offers no table for table_lookup (one of one's own: the
+        run then takes the Python loop). The table must come from the class whose `estimate`
+        it tabulates: a subclass overriding estimate alone is not tabulated by it."""
+        cls = type(self._inertia)
+        owner = next((k for k in cls.__mro__ if "table" in k.__dict__), None)
+        if owner is None or owner is not next(k for k in cls.__mro__ if "estimate" in k.__dict__):
+            return None
+        return tracking_step
+
+    def resolve_kernel(self):
+        """The algebraic AFC loop's solve again, as a kernel: `tracking_resolve`."""
+        return tracking_resolve
 
     def step(self, o: Observation, ref: Sequence[float]) -> tuple[float, float]:
         phi = o.phi
@@ -213,6 +250,7 @@ def in_eigenvalue_range(response: Sequence[float], inertia, coupling: float = 0.
     return lo, hi
 
 
+@jitable
 def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, ar: float,
                  al: float, tr: float, tl: float, x: float, y: float, vx: float, vy: float,
                  ax: float, ay: float, inr: float, inl: float) -> tuple[float, float]:
@@ -222,9 +260,9 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
     g = TrackingController.constants; st = its state, updated in place (the velocity error of
     the last step, the filtered accelerations, the AFC estimates, the last step's IN). With the
     algebraic AFC loop it returns the reference torque and leaves the target to
-    `algebraic_solve`. Plain scalar code: CPython runs it for any plant, and the compiled loop
-    (wmr_mj/compiled_loop.py) compiles this very function with numba. The operation order is
-    that of the equations as written: both give the same bits.
+    `algebraic_solve`. Plain scalar code, marked jitable: CPython runs it for any plant, and the
+    compiled loop (wmr_mj/compiled_loop.py) compiles this very function with numba. The
+    operation order is that of the equations as written: both give the same bits.
     """
     r, b, d, half_r = g[0], g[1], g[2], g[3]
     kpx, kpy, kdx, kdy, dt, ff, alpha = g[4], g[5], g[6], g[7], g[8], g[9], g[10]
@@ -252,14 +290,7 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
         else:
             ux += kpx * (x - px) + kdx * evx
             uy += kpy * (y - py) + kdy * evy
-    # Invert P's acceleration  = R(phi) [vdot - d w^2, v w + d wdot]  for (vdot, wdot).
-    vw, dww = v * w, dw * w
-    bx = ux + vw * s + dww * c
-    by = uy - vw * c + dww * s
-    vdot = c * bx + s * by
-    wdot = (c * by - s * bx) / d
-    acc_r = (vdot + b * wdot) / r
-    acc_l = (vdot - b * wdot) / r
+    acc_r, acc_l = wheel_accelerations(ux, uy, c, s, v, w, d, b, r)
     if inx == 0.0:
         tau_r, tau_l = inr * acc_r, inl * acc_l
     else:  # a matrix IN
@@ -302,6 +333,7 @@ def cascade_step(g, st, phi: float, wr: float, wl: float, px: float, py: float, 
     return tau_r, tau_l
 
 
+@jitable
 def algebraic_solve(st, resp) -> tuple[float, float]:
     """The algebraic AFC loop's torques: the AFC law tau = tau_ref - (IN a(tau) - tau) at the
     instant of the response, which for a nonsingular IN holds exactly where a(tau) = acc, the
@@ -315,6 +347,35 @@ def algebraic_solve(st, resp) -> tuple[float, float]:
     tau_r = resp[6] + (resp[3] * ur - resp[1] * ul) / det
     tau_l = resp[7] + (resp[0] * ul - resp[2] * ur) / det
     st[5], st[6] = st[14] - tau_r, st[15] - tau_l
+    return tau_r, tau_l
+
+
+@jitable
+def tracking_step(c, s, ob, ref, resp, x) -> tuple[float, float]:
+    """TrackingController.step as a kernel: c = its constants, s = its state, ob the
+    observation array, ref the reference row, resp the plant's acceleration response, x the
+    logged extras (wmr_mj/schema.py)."""
+    g = c[0]
+    phi = ob[PHI]
+    inr, inl = table_lookup(phi, c[1], c[2], c[3], c[4], c[5], c[6])
+    x[INERTIA_R] = inr
+    x[INERTIA_L] = inl
+    tau_r, tau_l = cascade_step(g, s, phi, ob[WR], ob[WL], ob[PX], ob[PY], ob[AR], ob[AL],
+                                ob[TR], ob[TL], ref[0], ref[1], ref[2], ref[3], ref[4], ref[5],
+                                inr, inl)
+    if g[14]:
+        tau_r, tau_l = algebraic_solve(s, resp)
+    x[ESTIMATE_R] = s[5]
+    x[ESTIMATE_L] = s[6]
+    return tau_r, tau_l
+
+
+@jitable
+def tracking_resolve(c, s, resp, x) -> tuple[float, float]:
+    """TrackingController.resolve as a kernel."""
+    tau_r, tau_l = algebraic_solve(s, resp)
+    x[ESTIMATE_R] = s[5]
+    x[ESTIMATE_L] = s[6]
     return tau_r, tau_l
 
 

@@ -10,9 +10,11 @@ import pytest
 
 from wmr_mj.build import build
 from wmr_mj.compiled_loop import OBS, compile_loop
+from wmr_mj.controllers.kinematics import wheel_accelerations
 from wmr_mj.controllers.tracking import TrackingController
 from wmr_mj.loop import run_loop
 from wmr_mj.scenario import resolve
+from wmr_mj.schema import AL, AR, ESTIMATE_L, ESTIMATE_R, PHI, PX, PY, TL, TR, WL, WR
 
 _SLOW_CIRCLE = {"trajectory.period": 360.0}  # the paper's lap, as the default
 
@@ -186,3 +188,97 @@ def test_without_the_kernels_a_run_says_so_once_and_takes_the_python_loop(monkey
     assert res.status == "ok" and not res.compiled
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "compiled loop is unavailable" in err[0]
+
+
+# --- the kernel contract (docs/api.md, "Fast controllers: the kernel contract") ----------------
+
+class ContractPD:
+    """A controller of one's own written to the kernel contract, in this file only: a PD on P
+    through the public kinematics helper, a scalar IN, a filtered acceleration as its state and
+    a disturbance estimate as a logged extra. Nothing in the project names it."""
+
+    inertia_r = inertia_l = math.nan
+
+    def __init__(self, params, dt: float, kp: float = 25.0, kd: float = 10.0,
+                 inertia: float = 0.24) -> None:
+        alpha = 1.0 - math.exp(-2.0 * math.pi * 20.0 * dt)
+        self.constants = np.array([kp, kd, inertia, params.r, params.b, params.d,
+                                   0.5 * params.r, alpha])
+        self.state = np.zeros(2)
+        self.reset()
+
+    def reset(self) -> None:
+        self.state[:] = 0.0
+        self.estimate_r = self.estimate_l = math.nan
+
+    def kernel(self):
+        return contract_pd_step
+
+    def step(self, obs, ref):  # the plain contract too; the loop runs the kernel
+        raise AssertionError("a contract controller's step() is not what the loop calls")
+
+
+def contract_pd_step(c, s, ob, ref, resp, x):
+    """The kernel: plain scalar code over arrays, compiled by numba as it is."""
+    kp, kd, inertia, r, b, d, half_r, alpha = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+    phi = ob[PHI]
+    co, si = math.cos(phi), math.sin(phi)
+    v = half_r * (ob[WR] + ob[WL])
+    w = half_r * (ob[WR] - ob[WL]) / b
+    ux = ref[4] + kd * (ref[2] - (v * co - d * w * si)) + kp * (ref[0] - ob[PX])
+    uy = ref[5] + kd * (ref[3] - (v * si + d * w * co)) + kp * (ref[1] - ob[PY])
+    acc_r, acc_l = wheel_accelerations(ux, uy, co, si, v, w, d, b, r)
+    s[0] += alpha * (ob[AR] - s[0])
+    s[1] += alpha * (ob[AL] - s[1])
+    x[ESTIMATE_R] = inertia * s[0] - ob[TR]
+    x[ESTIMATE_L] = inertia * s[1] - ob[TL]
+    return inertia * acc_r, inertia * acc_l
+
+
+def test_a_contract_controller_of_ones_own_runs_compiled_to_the_bit():
+    # Compiled afresh in each process (its kernel is not the project's): MuJoCo only.
+    over = {"plant": "mujoco", "disturbance.name": "none", "duration": 1.0,
+            "sensors.accel_noise_std": 0.01, **_SLOW_CIRCLE}
+    runs = []
+    for compiled in (True, False):
+        parts = build(resolve(overrides=over))
+        ctrl = ContractPD(parts.params, parts.plant.dt)
+        res = run_loop(parts.plant, ctrl, parts.ref, parts.dist, parts.sensors, parts.n,
+                       compiled=compiled)
+        assert res.status == "ok" and res.compiled is compiled
+        runs.append((parts, res, ctrl))
+    (pa, ra, ca), (pb, rb, cb) = runs
+    assert np.array_equal(ra.log, rb.log, equal_nan=True)
+    assert np.array_equal(ra.estimate, rb.estimate, equal_nan=True)
+    assert np.isfinite(ra.estimate[:-1]).all() and np.isnan(ra.log[:, 12]).all()
+    assert np.array_equal(ca.state, cb.state) and ca.state[0] != 0.0
+    assert (ca.estimate_r, ca.estimate_l) == (cb.estimate_r, cb.estimate_l)
+    assert pa.plant.obs.as_dict() == pb.plant.obs.as_dict()
+    err = np.hypot(ra.log[:, 1] - pa.ref[:, 0], ra.log[:, 2] - pa.ref[:, 1])
+    assert err.max() < 0.05  # it tracks: a real controller, not a stand-in
+
+
+@pytest.mark.parametrize("name", ["smc", "dob"])
+def test_the_rival_controllers_run_compiled_to_the_bit(name):
+    over = {"plant": "mujoco", "controller.name": name, "duration": 0.5,
+            "disturbance.name": "none", **_SLOW_CIRCLE}
+    compiled, python = _run(over, True), _run(over, False)
+    assert compiled[1].compiled and not python[1].compiled
+    _same(compiled, python)
+
+
+@pytest.mark.parametrize("plant", ["analytic", "mujoco"])
+def test_the_cascade_by_its_step_method_matches_its_kernel(plant):
+    # A subclass declares no kernel: the loop calls its step(obs, ref), as any controller's.
+    over = {"plant": plant, "duration": 0.5, "sensors.torque_noise_std": 0.01, **_SLOW_CIRCLE}
+    kernel = _run(over, True)
+    parts = build(resolve(overrides=over))
+
+    class ViaStep(TrackingController):
+        pass
+
+    parts.controller = ViaStep(parts.params, parts.controller.inertia, parts.plant.dt)
+    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors,
+                   parts.n)
+    assert kernel[1].compiled and not res.compiled
+    _same(kernel, (parts, res))

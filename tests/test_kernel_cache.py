@@ -1,22 +1,32 @@
-"""The compiled kernels' cache folder follows every source they compile, not only kernels.py."""
+"""The compiled loop's cache folder follows every source a built-in body compiles, not only the
+body's own file; a body holding a kernel from elsewhere is not cached at all."""
 
+import math
 from pathlib import Path
 
-import numba
+import numpy as np
 
 from wmr_mj import kernel_cache
 
 
-def test_every_module_the_kernels_compile_keys_the_cache():
-    import wmr_mj.kernels as kernels
+def test_every_module_the_built_in_kernels_come_from_keys_the_cache():
+    import wmr_mj.controllers.rivals  # noqa: F401  (their kernels, marked jitable)
+    import wmr_mj.controllers.tracking  # noqa: F401
+    import wmr_mj.plants.analytic  # noqa: F401
+    import wmr_mj.plants.mujoco_plant  # noqa: F401
+    import wmr_mj.sensors  # noqa: F401
+    from wmr_mj.build import build
+    from wmr_mj.compiled_loop import compile_loop
+    from wmr_mj.jitable import marked
+    from wmr_mj.scenario import resolve
 
-    jitted = [f for f in vars(kernels).values()
-              if isinstance(f, numba.core.registry.CPUDispatcher)]
-    compiled_from = {Path(f.py_func.__code__.co_filename).resolve() for f in jitted}
-    assert len(jitted) > 5
-    assert compiled_from <= set(kernel_cache.SOURCES)
-    cache = Path(kernels._cascade._cache._cache_path)
-    assert cache.parent.name.startswith("kernels-")
+    ours = [f for f in marked() if "tests" not in Path(f.__code__.co_filename).parts]
+    assert len(ours) > 10
+    assert {Path(f.__code__.co_filename).resolve() for f in ours} <= set(kernel_cache.SOURCES)
+    parts = build(resolve(overrides={"plant": "analytic", "duration": 0.01}))
+    steps = compile_loop(parts.plant, parts.controller, parts.sensors, parts.ref, parts.dist,
+                         np.zeros((parts.n, 16)), math.inf)
+    assert Path(steps.fn._cache._cache_path).parent.name.startswith("kernels-")
 
 
 def test_an_edit_to_one_source_changes_the_folder(tmp_path, monkeypatch):

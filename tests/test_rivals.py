@@ -166,9 +166,11 @@ def _imports(path: Path) -> tuple[set[str], set[str]]:
 
 def test_the_rivals_use_only_the_public_contract():
     # What a user's package may import: the standard library's arithmetic and typing, and the
-    # project's robot parameters and error type. The observation type only for annotations.
+    # project's robot parameters and error type, and the kernel contract's public modules (the
+    # layouts, the jitable mark, P's kinematics). The observation type only for annotations.
     allowed = {"__future__", "math", "collections.abc", "dataclasses", "typing",
-               "wmr_mj.params", "wmr_mj.errors", "wmr_mj.controllers.rivals.dob",
+               "wmr_mj.params", "wmr_mj.errors", "wmr_mj.schema", "wmr_mj.jitable",
+               "wmr_mj.controllers.kinematics", "wmr_mj.controllers.rivals.dob",
                "wmr_mj.controllers.rivals.options", "wmr_mj.controllers.rivals.smc",
                "wmr_mj.controllers.rivals.wheelspace"}
     files = sorted(RIVALS.glob("*.py"))

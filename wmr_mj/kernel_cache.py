@@ -1,10 +1,11 @@
 """Where numba keeps the compiled loop's kernels between processes.
 
-numba keys a cached function on its own source file only. The kernels compile functions from
-several modules (the cascade, the IN table, both plants' step functions) into each kernel, so an
-edit to one of those modules alone would leave numba loading a kernel built from the old code.
-The cache folder is therefore named after a hash of every source the kernels compile, and of the
-numba and MuJoCo versions: a changed source gives a fresh folder and a fresh compilation.
+numba keys a cached function on its own source file only. A compiled loop body holds functions
+from several modules (the body, the cascade, the IN table, the plants' and the sensor model's
+kernels), so an edit to one of those modules alone would leave numba loading a body built from
+the old code. The cache folder is therefore named after a hash of every source they come from,
+of the numba and MuJoCo versions and of the combination of components: a changed source gives a
+fresh folder and a fresh compilation.
 """
 
 from __future__ import annotations
@@ -18,15 +19,25 @@ _PACKAGE = Path(__file__).resolve().parent
 # wmr_mj.controllers is not beside this file in a source checkout (the repository's top-level
 # controllers/ folder): asked of the import system, which knows where it is either way.
 _CONTROLLERS = Path(find_spec("wmr_mj.controllers").submodule_search_locations[0])
-# Every module whose functions wmr_mj/kernels.py compiles, itself included.
+# Every module whose functions a compiled loop body of the built-in components holds (the body,
+# the layouts, the plants', the sensor model's and the controllers' kernels and what they call),
+# and the module that compiles them. A body with a kernel from any other file is not cached
+# (wmr_mj/kernels.py).
 SOURCES = (
     _PACKAGE / "kernels.py",
-    _PACKAGE / "compiled_loop.py",
-    _PACKAGE / "loop.py",
+    _PACKAGE / "body.py",
+    _PACKAGE / "schema.py",
+    _PACKAGE / "sensors.py",
+    _PACKAGE / "stepper.py",
     _PACKAGE / "plants" / "analytic.py",
+    _PACKAGE / "plants" / "ode3.py",
     _PACKAGE / "plants" / "mujoco_plant.py",
     _CONTROLLERS / "tracking.py",
     _CONTROLLERS / "inertia.py",
+    _CONTROLLERS / "kinematics.py",
+    _CONTROLLERS / "rivals" / "smc.py",
+    _CONTROLLERS / "rivals" / "dob.py",
+    _CONTROLLERS / "rivals" / "wheelspace.py",
 )
 
 

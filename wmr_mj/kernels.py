@@ -1,51 +1,35 @@
-"""The compiled loop's kernels: one numba function per plant that runs a chunk of control steps
-(IN table, cascade, log row, plant step, sensor noise, health check) without returning to
-Python.
+"""numba's side of the compiled loop: it compiles the loop body (wmr_mj/body.py) together with
+the components' kernels (docs/api.md, "Fast controllers: the kernel contract"), and binds the
+mj_* calls of the MuJoCo plant's kernel to MuJoCo's C entry points.
 
-Nothing here is a second copy of the physics or the control. A kernel calls the very functions
-the Python loop calls (`table_lookup`, `cascade_step`, `algebraic_solve`, `observe`,
-`ode3_step`, `acceleration_response`, `linear_response`, `response_holds`), compiled as they are,
-and MuJoCo's own `mj_step` (or `mj_step1`, `mj_forwardSkip`, `mj_step2` for the algebraic AFC
-loop) through its C entry points on the same MjModel and MjData. What a kernel adds is the glue
-the Python loop and the plants do with attributes, in the same order: that of `_PythonSteps` in
-wmr_mj/loop.py and of MujocoPlant.respond / refine. Change one, change the other
-(tests/test_compiled_loop.py compares them to the bit).
+Nothing here is a copy of a component's code: the body and every kernel are plain Python, run
+as they are by the Python loop and compiled as they are here. Compiled code calls the same
+functions with the same arguments in the same order, numba compiles without fast-math (no
+fused multiply-add, no reordering) and calls the same libm: both give the same bits
+(tests/test_compiled_loop.py).
 
-Importing this module imports numba and compiles nothing; the first call compiles, or loads
-numba's cache beside this file.
+Importing this module imports numba and compiles nothing; `compile_body` compiles, or loads
+numba's cache (wmr_mj/kernel_cache.py).
 """
 
 from __future__ import annotations
 
-import math
+import types
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import llvmlite.binding as llvm
 import mujoco
 import numba
+from numba import literal_unroll
+from numba.core.registry import CPUDispatcher
+from numba.extending import overload, register_jitable
 
-from wmr_mj.compiled_loop import (
-    CONTACT_STEPS,
-    DONE,
-    EVENTS,
-    IN_CONTACT,
-    TOO_FAR,
-    UNHEALTHY,
-    UNSOLVED,
-    K,
-)
-from wmr_mj.controllers.inertia import table_lookup
-from wmr_mj.controllers.tracking import algebraic_solve, cascade_step
-from wmr_mj.kernel_cache import kernel_cache_dir
-from wmr_mj.loop import ALGEBRAIC_SOLVES
-from wmr_mj.plants.analytic import acceleration_response, compiled_ode3_step
-from wmr_mj.plants.mujoco_plant import (
-    PERTURBATION,
-    STAGE_VEL,
-    linear_response,
-    observe,
-    response_holds,
-)
+from wmr_mj.body import write_row
+from wmr_mj.jitable import marked
+from wmr_mj.kernel_cache import SOURCES, kernel_cache_dir
+from wmr_mj.schema import ROW
 
 
 def _mujoco_library() -> Path:
@@ -62,205 +46,97 @@ def _mujoco_library() -> Path:
 # The JIT resolves mj_step by name in that library: the compiled call is the one the bindings
 # make, with the same process-wide state (warning handler, plugins).
 llvm.load_library_permanently(str(_mujoco_library()))
+_intp, _void, _intc = numba.types.intp, numba.types.void, numba.types.intc
 # mj_step(const mjModel* m, mjData* d), the pointers passed as integers (MjModel._address).
-_mj_step = numba.types.ExternalFunction(
-    "mj_step", numba.types.void(numba.types.intp, numba.types.intp))
-# The algebraic AFC loop's step: mj_step1, the acceleration stage again (mj_forwardSkip(m, d,
-# int skipstage, int skipsensor)), mj_step2.
-_mj_step1 = numba.types.ExternalFunction(
-    "mj_step1", numba.types.void(numba.types.intp, numba.types.intp))
-_mj_step2 = numba.types.ExternalFunction(
-    "mj_step2", numba.types.void(numba.types.intp, numba.types.intp))
-_mj_forward_skip = numba.types.ExternalFunction(
-    "mj_forwardSkip", numba.types.void(numba.types.intp, numba.types.intp, numba.types.intc,
-                                       numba.types.intc))
-
-# numba's cache is keyed on each function's own file only: the folder is keyed on every source
-# compiled here (wmr_mj/kernel_cache.py). Set for this module's compilations, restored at its end.
-_saved_cache_dir = numba.config.CACHE_DIR
-numba.config.CACHE_DIR = kernel_cache_dir(numba.__version__, mujoco.__version__)
-_jit = numba.njit(cache=True)
-_lookup = _jit(table_lookup)
-_cascade = _jit(cascade_step)
-_algebraic_solve = _jit(algebraic_solve)
-_observe = _jit(observe)
-_ode3 = compiled_ode3_step()
-_analytic_response = _jit(acceleration_response)
-_linear_response = _jit(linear_response)
-_response_holds = _jit(response_holds)
+_mj_step = numba.types.ExternalFunction("mj_step", _void(_intp, _intp))
+_mj_step1 = numba.types.ExternalFunction("mj_step1", _void(_intp, _intp))
+_mj_step2 = numba.types.ExternalFunction("mj_step2", _void(_intp, _intp))
+# mj_forwardSkip(m, d, int skipstage, int skipsensor)
+_mj_forward_skip = numba.types.ExternalFunction("mj_forwardSkip",
+                                                _void(_intp, _intp, _intc, _intc))
 
 
-@_jit
-def _control(k, ob, g, st, tab, ref, dist, buf, resp):
-    """The controller's half of step k: IN, torques and the log row. Returns the motor and the
-    disturbance torques for the plant. resp: the plant's acceleration response (the algebraic
-    AFC loop's)."""
-    phi = ob[3]
-    inr, inl = _lookup(phi, tab[0], tab[1], tab[2], tab[3], tab[4], tab[5])
-    rk = ref[k]
-    tau_r, tau_l = _cascade(g, st, phi, ob[6], ob[7], ob[4], ob[5], ob[8], ob[9], ob[10],
-                            ob[11], rk[0], rk[1], rk[2], rk[3], rk[4], rk[5], inr, inl)
-    if g[14]:
-        tau_r, tau_l = _algebraic_solve(st, resp)
-    dr, dl = dist[k, 0], dist[k, 1]
-    row = buf[k]
-    # LOG_COLUMNS, then the estimate made at this step (wmr_mj/loop.py).
-    row[0], row[1], row[2], row[3], row[4], row[5] = ob[0], ob[4], ob[5], ob[1], ob[2], ob[3]
-    row[6], row[7], row[8], row[9], row[10], row[11] = ob[6], ob[7], tau_r, tau_l, dr, dl
-    row[12], row[13], row[14], row[15] = inr, inl, st[5], st[6]
-    return tau_r, tau_l, dr, dl
+# The bindings' functions, given an implementation in compiled code: there the MuJoCo plant's
+# kernel passes the model's and data's addresses instead of the objects (plants/mujoco_plant.py).
+@overload(mujoco.mj_step)
+def _ov_mj_step(m, d):
+    if isinstance(m, numba.types.Integer):
+        return lambda m, d: _mj_step(m, d)
 
 
-@_jit
-def _sense(k, ob, noise, noisy, ba, bt):
-    """Sensors.apply: the noise of step k, then the biases."""
-    if noisy:
-        if noise.shape[0]:
-            ob[8] += noise[k, 0]
-            ob[9] += noise[k, 1]
-            ob[10] += noise[k, 2]
-            ob[11] += noise[k, 3]
-        ob[8] += ba
-        ob[9] += ba
-        ob[10] += bt
-        ob[11] += bt
+@overload(mujoco.mj_step1)
+def _ov_mj_step1(m, d):
+    if isinstance(m, numba.types.Integer):
+        return lambda m, d: _mj_step1(m, d)
 
 
-@_jit
-def _mujoco_linearise(ma, da, ctrl, qacc, ix, tr, tl, a0r, a0l, hr, hl, resp):
-    """MujocoPlant._linearise."""
-    ctrl[ix[0]] = tr + hr
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a1r, a1l = qacc[ix[2]], qacc[ix[3]]
-    ctrl[ix[0]] = tr
-    ctrl[ix[1]] = tl + hl
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a2r, a2l = qacc[ix[2]], qacc[ix[3]]
-    ctrl[ix[1]] = tl
-    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6], resp[7]) = _linear_response(
-        tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+@overload(mujoco.mj_step2)
+def _ov_mj_step2(m, d):
+    if isinstance(m, numba.types.Integer):
+        return lambda m, d: _mj_step2(m, d)
 
 
-@_jit
-def _mujoco_respond(ma, da, ctrl, qfrc, qacc, ix, dr, dl, resp):
-    """MujocoPlant.respond."""
-    qfrc[ix[2]] = dr
-    qfrc[ix[3]] = dl
-    _mj_step1(ma, da)
-    tr, tl = ctrl[ix[0]], ctrl[ix[1]]
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a0r, a0l = qacc[ix[2]], qacc[ix[3]]
-    _mujoco_linearise(ma, da, ctrl, qacc, ix, tr, tl, a0r, a0l, PERTURBATION, PERTURBATION,
-                      resp)
+@overload(mujoco.mj_forwardSkip)
+def _ov_mj_forward_skip(m, d, skipstage, skipsensor):
+    if isinstance(m, numba.types.Integer):
+        return lambda m, d, skipstage, skipsensor: _mj_forward_skip(m, d, skipstage,
+                                                                     skipsensor)
 
 
-@_jit
-def _mujoco_refine(ma, da, ctrl, qacc, ix, tr, tl, resp):
-    """MujocoPlant.refine."""
-    ctrl[ix[0]] = tr
-    ctrl[ix[1]] = tl
-    _mj_forward_skip(ma, da, STAGE_VEL, 1)
-    a0r, a0l = qacc[ix[2]], qacc[ix[3]]
-    if _response_holds(resp, tr, tl, a0r, a0l):
-        return True
-    hr = PERTURBATION if tr >= resp[6] else -PERTURBATION
-    hl = PERTURBATION if tl >= resp[7] else -PERTURBATION
-    _mujoco_linearise(ma, da, ctrl, qacc, ix, tr, tl, a0r, a0l, hr, hl, resp)
-    return False
+@overload(write_row)
+def _ov_write_row(buf, k, row):
+    def impl(buf, k, row):
+        j = k * ROW
+        for v in literal_unroll(row):
+            buf[j] = v
+            j += 1
+    return impl
 
 
-@_jit
-def _too_far(ref, k, ob, max_error):
-    # ref[k, i], not a row view ref[k]: this runs every step, and a view's reference counting
-    # costs more than the test.
-    return not (abs(ref[k, 0] - ob[4]) <= max_error and abs(ref[k, 1] - ob[5]) <= max_error)
+_REGISTERED: list[Callable] = []
 
 
-@_jit
-def mujoco_chunk(k0, k1, ma, da, dt, qpos, qvel, qacc, sens, ctrl, qfrc, warn, bad, ix, d, ob,
-                 g, st, tab, ref, dist, noise, noisy, ba, bt, buf, max_error, pos, resp):
-    """Steps k0..k1-1 on MuJoCo (MujocoPlant.step, or respond and step_responded for the
-    algebraic AFC loop, g[14]). ix: actuator r, l; wheel dof r, l; sensordata of torque r, l,
-    touch_all, touch_floor; 1 with an environment. warn is a live view of MuJoCo's warning
-    counters, bad the ones that end a run."""
-    algebraic = g[14]
-    for k in range(k0, k1):
-        pos[K] = k
-        if algebraic:
-            _mujoco_respond(ma, da, ctrl, qfrc, qacc, ix, dist[k, 0], dist[k, 1], resp)
-        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf, resp)
-        if algebraic:  # the loop's Newton iterations (wmr_mj/loop.py)
-            solves = 1
-            while not _mujoco_refine(ma, da, ctrl, qacc, ix, tau_r, tau_l, resp):
-                if solves == ALGEBRAIC_SOLVES:
-                    return UNSOLVED
-                tau_r, tau_l = _algebraic_solve(st, resp)
-                solves += 1
-            row = buf[k]
-            row[8], row[9], row[14], row[15] = tau_r, tau_l, st[5], st[6]
-        ctrl[ix[0]] = tau_r
-        ctrl[ix[1]] = tau_l
-        qfrc[ix[2]] = dr
-        qfrc[ix[3]] = dl
-        if algebraic:
-            _mj_step2(ma, da)
-        else:
-            _mj_step(ma, da)
-        ob[8] = qacc[ix[2]]
-        ob[9] = qacc[ix[3]]
-        # MuJoCo's clock is time += timestep; a reset on a bad acceleration is caught below and
-        # sync() reads the real clock back.
-        ob[0] += dt
-        (ob[1], ob[2], ob[3], ob[4], ob[5], ob[6], ob[7], ob[10], ob[11]) = _observe(
-            qpos, qvel, sens, ob[3], d, ix[2], ix[3], ix[4], ix[5])
-        if ix[8]:  # MujocoPlant._count_contact
-            if sens[ix[6]] > sens[ix[7]]:
-                pos[CONTACT_STEPS] += 1
-                if not pos[IN_CONTACT]:
-                    pos[EVENTS] += 1
-                pos[IN_CONTACT] = 1
-            else:
-                pos[IN_CONTACT] = 0
-        _sense(k, ob, noise, noisy, ba, bt)
-        # MujocoPlant.health, then the error bound, every step (wmr_mj/loop.py)
-        for w in bad:
-            if warn[w] > 0:
-                return UNHEALTHY
-        if not (math.isfinite(ob[1]) and math.isfinite(ob[2])
-                and math.isfinite(ob[6]) and math.isfinite(ob[7])):
-            return UNHEALTHY
-        if _too_far(ref, k, ob, max_error):
-            return TOO_FAR
-    return DONE
+def _register(fn: Callable) -> None:
+    """Make a plain function callable from compiled code, once."""
+    if isinstance(fn, CPUDispatcher) or any(f is fn for f in _REGISTERED):
+        return
+    register_jitable(fn)
+    _REGISTERED.append(fn)
 
 
-@_jit
-def analytic_chunk(k0, k1, s, kc, dt, limit, ob, g, st, tab, ref, dist, noise, noisy, ba, bt,
-                   buf, max_error, pos, resp):
-    """Steps k0..k1-1 on the analytic plant (AnalyticPlant.step, after respond for the
-    algebraic AFC loop, g[14]); s its state, kc its constants."""
-    algebraic = g[14]
-    for k in range(k0, k1):
-        pos[K] = k
-        if algebraic:
-            (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6],
-             resp[7]) = _analytic_response(s, kc, dist[k, 0], dist[k, 1])
-        tau_r, tau_l, dr, dl = _control(k, ob, g, st, tab, ref, dist, buf, resp)
-        (ob[1], ob[2], ob[3], ob[6], ob[7], ob[8], ob[9], ob[4], ob[5]) = _ode3(
-            s, kc, tau_r + dr, tau_l + dl)
-        ob[0] += dt
-        ob[10], ob[11] = tau_r, tau_l
-        _sense(k, ob, noise, noisy, ba, bt)
-        # AnalyticPlant.health, then the error bound, every step. One comparison a value
-        # (false for NaN and infinity as for anything beyond the bound), written out: cheaper
-        # than a loop over s.
-        if not (abs(s[0]) <= limit and abs(s[1]) <= limit and abs(s[2]) <= limit
-                and abs(s[3]) <= limit and abs(s[4]) <= limit and abs(s[5]) <= limit
-                and abs(s[6]) <= limit):
-            return UNHEALTHY
-        if _too_far(ref, k, ob, max_error):
-            return TOO_FAR
-    return DONE
+def _source(fn: Callable) -> Path | None:
+    py = getattr(fn, "py_func", fn)
+    code = getattr(py, "__code__", None)
+    return Path(code.co_filename).resolve() if code is not None else None
 
 
-numba.config.CACHE_DIR = _saved_cache_dir
+_COMPILED: dict[tuple, Any] = {}
+
+
+def compile_body(body: types.FunctionType, components: Sequence[Callable], key: tuple) -> Any:
+    """The loop body `body` (wmr_mj/body.py's chunk, its globals bound to `components`)
+    compiled. Cached on disk where every component comes from this project's sources
+    (kernel_cache.SOURCES, which key the folder); a kernel from elsewhere (a user's) is compiled
+    afresh in each process. `key` names the combination (one compiled body per combination and
+    process)."""
+    found = _COMPILED.get(key)
+    if found is not None:
+        return found
+    for fn in marked():
+        _register(fn)
+    for fn in components:
+        _register(fn)
+    ours = {p.resolve() for p in SOURCES}
+    cacheable = all(_source(fn) in ours for fn in components)
+    if cacheable:
+        saved = numba.config.CACHE_DIR
+        numba.config.CACHE_DIR = kernel_cache_dir(numba.__version__, mujoco.__version__,
+                                                  *map(str, key))
+        try:
+            fn = numba.njit(cache=True)(body)
+        finally:
+            numba.config.CACHE_DIR = saved
+    else:
+        fn = numba.njit(body)
+    _COMPILED[key] = fn
+    return fn

@@ -1,36 +1,38 @@
-"""The control loop: the one hot path. It steps plant, sensors, disturbance and controller at the
-control step and fills a preallocated log.
+"""The control loop: the one hot path. It runs the loop body (wmr_mj/body.py) over the run's
+steps, a chunk at a time, compiled where every component offers a kernel
+(wmr_mj/compiled_loop.py) and as Python otherwise, and fills a preallocated log.
 
-Per step: one controller call, one plant step, one row write, one health check (so that a
-divergence is dated to the control step it happened in). Everything the loop reads per step
-(reference, disturbance, sensor noise) is tabulated before and converted to Python floats a chunk
-at a time, because indexing numpy arrays element by element costs more than the arithmetic.
+Between chunks: the progress callback and a video's frames. The body itself does, per step, one
+controller call, one plant step, one row write and one health check (so that a divergence is
+dated to the control step it happened in).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-# Columns of the main log buffer, in order.
-LOG_COLUMNS = ("t", "px", "py", "x", "y", "phi", "wr", "wl", "tau_r", "tau_l",
-               "dist_r", "dist_l", "in_r", "in_l")
+from wmr_mj.body import (
+    Steps,
+    algebraic,
+    bind,
+    controller_kernel,
+    python_control,
+    too_far,
+    unsolved,
+)
+from wmr_mj.plants.base import PlantKernel
+from wmr_mj.schema import ALGEBRAIC_SOLVES, LOG_COLUMNS, OBS, ROW
+
 _NCOL = len(LOG_COLUMNS)
-_ROW = _NCOL + 2  # + the AFC estimate (right, left)
-# A row written with struct.pack_into costs a third of a numpy row assignment (log[k] = tuple),
-# which converts each float through numpy's generic sequence path.
-_PACK = struct.Struct(f"={_ROW}d")
-_ROW_BYTES = _PACK.size
 _CHUNK = 4096
-# Solves of the algebraic AFC loop within one step at most (Newton iterations on a plant whose
-# response is affine only piecewise, MuJoCo's); past them the run ends, unsolved.
-ALGEBRAIC_SOLVES = 8
+__all__ = ["ALGEBRAIC_SOLVES", "LOG_COLUMNS", "LoopResult", "algebraic", "run_loop",
+           "step_time", "too_far", "unsolved", "wire_response"]
 
 
 @dataclass
@@ -43,103 +45,6 @@ class LoopResult:
     reason: str | None
     compiled: bool = False  # run by the compiled loop (wmr_mj/compiled_loop.py)
     compile_s: float = 0.0  # of the wall time: compiling the kernels or loading numba's cache
-
-
-class _PythonSteps:
-    """Steps k0..k1-1 in Python, for any plant and controller (the reference the compiled loop
-    matches)."""
-
-    def __init__(self, plant, controller, ref: np.ndarray, dist: np.ndarray, sensors,
-                 buf: np.ndarray, max_error: float) -> None:
-        self.plant, self.controller, self.sensors = plant, controller, sensors
-        self.ref, self.dist, self.max_error = ref, dist, max_error
-        self.mem = memoryview(buf).cast("B")  # pack_into writes the doubles straight into buf
-        self.k = 0
-        # The logged extras, resolved once: read per step where the controller has them all,
-        # NaN where it has none, looked up with a default otherwise (controllers/base.py).
-        self.extras = _extras(controller)
-
-    def __call__(self, k0: int, k1: int) -> str | None:
-        """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k."""
-        pack, mem = _PACK.pack_into, self.mem
-        plant, controller, sensors = self.plant, self.controller, self.sensors
-        o = plant.obs
-        step_plant, step_ctrl, health = plant.step, controller.step, plant.health
-        # The algebraic AFC loop: the plant's response at the instant, solved against (again
-        # where the plant has a `refine` and its response did not hold), then the step it began.
-        respond = refine = None
-        if algebraic(controller):
-            respond, step_plant = plant.respond, plant.step_responded
-            refine, resolve = getattr(plant, "refine", None), controller.resolve
-        extras, nan = self.extras, math.nan
-        noisy = sensors.active
-        ba, bt = (sensors.ba, sensors.bt) if noisy else (0.0, 0.0)
-        max_error = self.max_error
-        refs = self.ref[k0:k1].tolist()
-        dists = self.dist[k0:k1].tolist()
-        noise = (sensors.chunk(k0, k1) if noisy else None) or [None] * (k1 - k0)
-        # self.k is set once, on the way out (a return, the end, or an exception in a step):
-        # not an attribute store per step.
-        k = k0
-        try:
-            for k, rk, (dr, dl), nz in zip(range(k0, k1), refs, dists, noise, strict=True):
-                if respond is not None:
-                    respond(dr, dl)
-                tr, tl = step_ctrl(o, rk)
-                if refine is not None:
-                    solves = 1
-                    while not refine(tr, tl):
-                        if solves == ALGEBRAIC_SOLVES:
-                            return unsolved()
-                        tr, tl = resolve()
-                        solves += 1
-                if extras is _ALL:
-                    pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
-                         tr, tl, dr, dl, controller.inertia_r, controller.inertia_l,
-                         controller.estimate_r, controller.estimate_l)
-                elif extras is _NONE:
-                    pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
-                         tr, tl, dr, dl, nan, nan, nan, nan)
-                else:
-                    pack(mem, k * _ROW_BYTES, o.t, o.px, o.py, o.x, o.y, o.phi, o.wr, o.wl,
-                         tr, tl, dr, dl, *(getattr(controller, a, nan) for a in _EXTRAS))
-                step_plant(tr, tl, dr, dl)
-                if noisy:
-                    # Sensors.apply, inlined (same operations in the same order).
-                    if nz is not None:
-                        o.ar += nz[0]
-                        o.al += nz[1]
-                        o.tr += nz[2]
-                        o.tl += nz[3]
-                    o.ar += ba
-                    o.al += ba
-                    o.tr += bt
-                    o.tl += bt
-                why = health()
-                if why is None and not (abs(rk[0] - o.px) <= max_error
-                                        and abs(rk[1] - o.py) <= max_error):
-                    why = too_far(max_error)
-                if why is not None:
-                    return why
-            return None
-        finally:
-            self.k = k
-
-
-# What the loop logs of a controller besides its torques, where it has them (controllers/base.py).
-_EXTRAS = ("inertia_r", "inertia_l", "estimate_r", "estimate_l")
-_ALL, _NONE, _SOME = "all", "none", "some"
-
-
-def _extras(controller) -> str:
-    have = [hasattr(controller, a) for a in _EXTRAS]
-    return _ALL if all(have) else _NONE if not any(have) else _SOME
-
-
-def algebraic(controller) -> bool:
-    """Whether the controller closes its AFC loop algebraically (it reads the plant's
-    acceleration response: controllers/tracking.py)."""
-    return bool(getattr(controller, "needs_response", False))
 
 
 def wire_response(plant, controller) -> None:
@@ -156,21 +61,54 @@ def wire_response(plant, controller) -> None:
     controller.response = plant.response
 
 
-def unsolved() -> str:
-    """The reason of a run whose algebraic AFC loop found no torques within the step."""
-    return (f"the algebraic AFC loop did not converge in {ALGEBRAIC_SOLVES} Newton iterations "
-            "(the wheels' response to their torques changes at each: a contact slips)")
-
-
 def step_time(k: int, dt: float) -> float:
     """The start of step k, k dt, as its shortest decimal: 9 * 0.001 is 0.009000000000000001,
     which metrics.json and sweep.csv would print as such."""
     return float(f"{k * dt:.15g}")
 
 
-def too_far(max_error: float) -> str:
-    """The reason of a run stopped by divergence.max_error."""
-    return f"tracking error beyond divergence.max_error={max_error:g} m"
+def python_steps(plant, controller, sensors, ref: np.ndarray, dist: np.ndarray,
+                 buf: np.ndarray, max_error: float) -> Steps:
+    """The loop body run as Python: the components' kernels in their Python form, and a
+    controller without one called through its own step(obs, ref) (body.python_control)."""
+    pk = plant.kernel(False) if hasattr(plant, "kernel") else None
+    if pk is None:
+        pk = _methods_kernel(plant)
+    sense = sensors.kernel()
+    ck = controller_kernel(controller)
+    control, resolve = ck if ck is not None else python_control(controller, plant.obs)
+    body, _ = bind(pk, sense, control, resolve, algebraic(controller))
+    return Steps(body, plant, pk, controller, ck, sensors, ref, dist, buf, max_error, False)
+
+
+def _methods_kernel(plant) -> PlantKernel:
+    """For a plant that offers only the methods of plants.base.Plant: kernel functions that call
+    them and copy its Observation into the observation array (and back, before health)."""
+    o = plant.obs
+    ob = [getattr(o, f) for f in OBS]
+
+    def read() -> list[float]:
+        return [o.t, o.x, o.y, o.phi, o.px, o.py, o.wr, o.wl, o.ar, o.al, o.tr, o.tl]
+
+    def step(c, s, ob, tr, tl, dr, dl):
+        plant.step(tr, tl, dr, dl)
+        ob[:] = read()
+
+    def step_responded(c, s, ob, tr, tl, dr, dl):
+        plant.step_responded(tr, tl, dr, dl)
+        ob[:] = read()
+
+    def health(c, s, ob):
+        o.load(ob)
+        return plant.health() is None
+
+    def respond(c, s, ob, dr, dl, resp):
+        plant.respond(dr, dl)
+
+    refine = getattr(plant, "refine", None)
+    return PlantKernel(step, health, None, None, ob, getattr(plant, "response", None), respond,
+                       (lambda c, s, tr, tl, resp: refine(tr, tl)) if refine is not None
+                       else (lambda c, s, tr, tl, resp: True), step_responded)
 
 
 def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: int,
@@ -191,7 +129,7 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     # One row per step: LOG_COLUMNS, then the estimate the controller made at that step (of the
     # step before, or of that step: estimate_lag), aligned in `est` at the end. Rows never
     # reached stay NaN.
-    buf = np.full((n, _ROW), np.nan)
+    buf = np.full((n, ROW), np.nan)
     controller.reset()
     wire_response(plant, controller)
     fast = None
@@ -201,8 +139,8 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
 
         fast = compile_loop(plant, controller, sensors, ref, dist, buf, max_error)
     compile_s = time.perf_counter() - t0 if fast is not None else 0.0
-    steps = fast if fast is not None else _PythonSteps(
-        plant, controller, ref, dist, sensors, buf, max_error)
+    steps = fast if fast is not None else python_steps(plant, controller, sensors, ref, dist,
+                                                       buf, max_error)
     status, reason, diverged_at = "ok", None, None
     dt = plant.dt
     if on_frame is None or frame_every <= 0:
@@ -241,13 +179,8 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
             step_time(steps.k, dt)
     finally:
         stepping.__exit__(None, None, None)
-    if fast is not None:
-        fast.sync()
+    steps.sync()
     k = steps.k
-    if status == "diverged" and reason == unsolved():
-        # Step k found no torques, so it has no row: the Python loop writes none, the compiled
-        # one had begun it (after sync, which reads the IN of step k from it).
-        buf[k] = np.nan
     n_steps = k + 1 if status == "ok" else k
     log = buf[:, :_NCOL]
     est = np.full((n, 2), np.nan)

@@ -37,16 +37,18 @@ from wmr_mj.outputs.files import (
 from wmr_mj.outputs.folder import FolderLock, clear_run_files
 from wmr_mj.outputs.recording import RECORDING_HZ, stride_for
 from wmr_mj.scenario import to_toml
+from wmr_mj.schema import LOG_GROUPS
 from wmr_mj.trajectories.registry import timing_summary
 
 
 def timeseries(res: LoopResult, ref: np.ndarray) -> dict[str, np.ndarray]:
     """The log in the shape of timeseries.npz (docs/interface.md)."""
-    L = res.log
+    L, g = res.log, LOG_GROUPS  # the log's layout: wmr_mj/schema.py
     return {
-        "t": L[:, 0], "ref": ref, "p": L[:, 1:3], "pose": L[:, 3:6],
-        "wheel_speed": L[:, 6:8], "torque": L[:, 8:10], "disturbance": L[:, 10:12],
-        "estimate": res.estimate, "inertia": L[:, 12:14],
+        "t": L[:, g["t"].start], "ref": ref, "p": L[:, g["p"]], "pose": L[:, g["pose"]],
+        "wheel_speed": L[:, g["wheel_speed"]], "torque": L[:, g["torque"]],
+        "disturbance": L[:, g["disturbance"]], "estimate": res.estimate,
+        "inertia": L[:, g["inertia"]],
     }
 
 

@@ -7,11 +7,13 @@ generator seeded by the scenario, so a run repeats exactly.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from wmr_mj.plants.base import Observation
+from wmr_mj.jitable import jitable
+from wmr_mj.schema import AL, AR, OBS, TL, TR
 
 SENSOR_DEFAULTS: dict[str, Any] = {
     "accel_noise_std": 0.0,   # rad/s^2
@@ -49,13 +51,36 @@ class Sensors:
         """Noise rows for steps k0..k1-1 as Python floats (None without noise)."""
         return None if self._noise is None else self._noise[k0:k1].tolist()
 
-    def apply(self, o: Observation, row: list[float] | None) -> None:
-        if row is not None:
-            o.ar += row[0]
-            o.al += row[1]
-            o.tr += row[2]
-            o.tl += row[3]
-        o.ar += self.ba
-        o.al += self.ba
-        o.tr += self.bt
-        o.tl += self.bt
+    def apply(self, o: Any, row: list[float] | None) -> None:
+        """The sensor model on an Observation `o` after a step, with its noise row (None: no
+        noise that step): apply_sensors on its fields."""
+        ob = [getattr(o, f) for f in OBS]
+        apply_sensors((self.active, row is not None, self.ba, self.bt), (row,), 0, ob)
+        o.load(ob)
+
+    def kernel(self) -> Callable[..., None]:
+        """The sensor model's step, `apply_sensors` (docs/api.md, the kernel contract)."""
+        return apply_sensors
+
+    @property
+    def constants(self) -> tuple[bool, bool, float, float]:
+        """apply_sensors' constants: whether the model acts at all, whether it has noise, and
+        the biases (accelerations, torques)."""
+        return (self.active, self._noise is not None, self.ba, self.bt)
+
+
+@jitable
+def apply_sensors(c, noise, i: int, ob) -> None:
+    """The sensor model on the observation array `ob` (wmr_mj/schema.py) after a step: the noise
+    row `noise[i]` (accel r, l, torque r, l), then the biases. c = Sensors.constants."""
+    if c[0]:
+        if c[1]:
+            nz = noise[i]
+            ob[AR] += nz[0]
+            ob[AL] += nz[1]
+            ob[TR] += nz[2]
+            ob[TL] += nz[3]
+        ob[AR] += c[2]
+        ob[AL] += c[2]
+        ob[TR] += c[3]
+        ob[TL] += c[3]

@@ -50,7 +50,9 @@ from wmr_mj.controllers.rivals.wheelspace import (
     inverse_dynamics,
     wheel_space,
 )
+from wmr_mj.jitable import jitable
 from wmr_mj.params import RobotParams
+from wmr_mj.schema import AL, AR, ESTIMATE_L, ESTIMATE_R, PHI, PX, PY, TL, TR, WL, WR
 
 if TYPE_CHECKING:
     from wmr_mj.plants.base import Observation
@@ -92,6 +94,10 @@ class DisturbanceObserverController:
         self._st = [0.0, 0.0, 0.0]
         self.estimate_r = self.estimate_l = math.nan
 
+    def kernel(self):
+        """dob_step as a kernel (docs/api.md, the kernel contract): the run is compiled."""
+        return dob_kernel
+
     def step(self, o: Observation, ref: Sequence[float]) -> tuple[float, float]:
         st = self._st
         tau = dob_step(self._g, st, o.phi, o.wr, o.wl, o.px, o.py, o.ar, o.al, o.tr, o.tl,
@@ -100,6 +106,17 @@ class DisturbanceObserverController:
         return tau
 
 
+@jitable
+def dob_kernel(c, s, ob, ref, resp, x) -> tuple[float, float]:
+    """The kernel: dob_step on the observation array and the reference row; logs D̂."""
+    tau = dob_step(c, s, ob[PHI], ob[WR], ob[WL], ob[PX], ob[PY], ob[AR], ob[AL], ob[TR],
+                   ob[TL], ref[0], ref[1], ref[2], ref[3], ref[4], ref[5])
+    x[ESTIMATE_R] = s[1]
+    x[ESTIMATE_L] = s[2]
+    return tau
+
+
+@jitable
 def dob_step(g: tuple[float, ...], st: list[float], phi: float, wr: float, wl: float,
              px: float, py: float, ar: float, al: float, tr: float, tl: float, x: float,
              y: float, vx: float, vy: float, ax: float, ay: float) -> tuple[float, float]:

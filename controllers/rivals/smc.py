@@ -54,7 +54,9 @@ from wmr_mj.controllers.rivals.wheelspace import (
     wheel_space,
 )
 from wmr_mj.errors import InputError
+from wmr_mj.jitable import jitable
 from wmr_mj.params import RobotParams
+from wmr_mj.schema import PHI, PX, PY, WL, WR
 
 if TYPE_CHECKING:
     from wmr_mj.plants.base import Observation
@@ -88,14 +90,31 @@ class SlidingModeController:
         """smc_step's constants, in its order."""
         return self._g
 
+    @property
+    def state(self) -> list[float]:
+        """None to keep: the control law has no memory (an empty state)."""
+        return []
+
     def reset(self) -> None:
         """Nothing to forget: the control law has no memory."""
+
+    def kernel(self):
+        """smc_step as a kernel (docs/api.md, the kernel contract): the run is compiled."""
+        return smc_kernel
 
     def step(self, o: Observation, ref: Sequence[float]) -> tuple[float, float]:
         return smc_step(self._g, o.phi, o.wr, o.wl, o.px, o.py,
                         ref[0], ref[1], ref[2], ref[3], ref[4], ref[5])
 
 
+@jitable
+def smc_kernel(c, s, ob, ref, resp, x) -> tuple[float, float]:
+    """The kernel: smc_step on the observation array and the reference row."""
+    return smc_step(c, ob[PHI], ob[WR], ob[WL], ob[PX], ob[PY], ref[0], ref[1], ref[2], ref[3],
+                    ref[4], ref[5])
+
+
+@jitable
 def smc_step(g: tuple[float, ...], phi: float, wr: float, wl: float, px: float, py: float,
              x: float, y: float, vx: float, vy: float, ax: float, ay: float
              ) -> tuple[float, float]:

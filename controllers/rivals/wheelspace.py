@@ -9,14 +9,17 @@ is driven by the common torque of the two wheels, its lateral one by their diffe
 torque per wheel that one m/s² of P's acceleration costs in each direction, `torque_long` and
 `torque_lat` below, is what lets a gain in m/s² be compared with a disturbance in N m.
 
-Plain scalar arithmetic on floats: the step of a controller runs 360,000 times a scenario.
+Plain scalar arithmetic on floats, marked `jitable` so that a compiled kernel can call it: the
+step of a controller runs 360,000 times a scenario.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from wmr_mj.controllers.kinematics import wheel_accelerations
 from wmr_mj.errors import InputError
+from wmr_mj.jitable import jitable
 from wmr_mj.params import ReducedModel, RobotParams
 
 
@@ -56,11 +59,13 @@ def wheel_space(params: RobotParams) -> WheelSpace:
         torque_long=float(straight / p.r), torque_lat=float(turning * p.b / (p.r * p.d)))
 
 
+@jitable
 def body_speeds(half_r: float, b: float, wr: float, wl: float) -> tuple[float, float]:
     """(v, ω): A's forward speed, m/s, and the yaw rate, rad/s, from the wheel speeds."""
     return half_r * (wr + wl), half_r * (wr - wl) / b
 
 
+@jitable
 def inverse_dynamics(g: tuple[float, ...], c: float, s: float, v: float, w: float, wr: float,
                      wl: float, ux: float, uy: float) -> tuple[float, float]:
     """The torques (right, left) that give P the acceleration (ux, uy), world frame, m/s², on
@@ -69,14 +74,7 @@ def inverse_dynamics(g: tuple[float, ...], c: float, s: float, v: float, w: floa
     g = WheelSpace.constants; c, s = cos φ, sin φ; (v, ω) from `body_speeds`.
     """
     r, b, d, m11, m12, kc = g[0], g[1], g[2], g[4], g[5], g[6]
-    # P's acceleration is R(φ) [v̇ - d ω², v ω + d ω̇]: solve it for (v̇, ω̇).
-    vw, dww = v * w, d * w * w
-    bx = ux + vw * s + dww * c
-    by = uy - vw * c + dww * s
-    vdot = c * bx + s * by
-    wdot = (c * by - s * bx) / d
-    acc_r = (vdot + b * wdot) / r
-    acc_l = (vdot - b * wdot) / r
+    acc_r, acc_l = wheel_accelerations(ux, uy, c, s, v, w, d, b, r)
     return (m11 * acc_r + m12 * acc_l + kc * w * wl,
             m12 * acc_r + m11 * acc_l - kc * w * wr)
 

@@ -4,28 +4,33 @@ integrated with ode3.
 State: pose of A (x, y, phi), wheel angles and wheel speeds. No slip, no friction, no castor:
 the model the paper simulated in Simulink.
 
-The step is one scalar function, `ode3_step`, run once per control step. With numba installed it
-is compiled (about 0.4 µs a step instead of 1.8 µs in CPython, a third of the analytic loop's
-cost); without numba the very same function runs as Python. Both give the same bits: numba
-compiles without fast-math (no fused multiply-add, no reordering) and calls the same libm
-(tests/test_bench.py checks it).
+The step is one scalar function, `ode3_step`, run once per control step inside the plant's
+kernel (`analytic_step`, plants/base.py's PlantKernel). The compiled loop compiles it; the
+plant's methods and the Python loop run the very same function as Python. Both give the same
+bits: numba compiles without fast-math (no fused multiply-add, no reordering) and calls the same
+libm (tests/test_bench.py checks it).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, MutableSequence, Sequence
+from collections.abc import MutableSequence, Sequence
+from importlib.util import find_spec
 from math import cos, isinf, sin
-from typing import Any
 
+import numpy as np
+
+from wmr_mj.jitable import jitable
 from wmr_mj.params import ReducedModel, RobotParams
-from wmr_mj.plants.base import RESPONSE_SIZE, Observation
+from wmr_mj.plants.base import Observation, PlantKernel
 from wmr_mj.plants.ode3 import A21, A32, B1, B2, B3
+from wmr_mj.schema import AL, AR, OBS, PHI, PX, PY, RESPONSE_SIZE, TL, TR, WL, WR, T, X, Y
 
 # Beyond this the numbers mean nothing physically, and float overflow is near.
 _LIMIT = 1e150
 
 
+@jitable
 def ode3_step(s: MutableSequence[float], k: Sequence[float], fr: float, fl: float
               ) -> tuple[float, float, float, float, float, float, float, float, float]:
     """One Bogacki-Shampine step of the reduced model, in place on the state.
@@ -79,6 +84,7 @@ def ode3_step(s: MutableSequence[float], k: Sequence[float], fr: float, fl: floa
             x + d * cos(phi), y + d * sin(phi))
 
 
+@jitable
 def acceleration_response(s: Sequence[float], k: Sequence[float], dist_r: float, dist_l: float
                           ) -> tuple[float, float, float, float, float, float, float, float]:
     """The wheel accelerations' response to the motor torques at state s with this
@@ -92,22 +98,40 @@ def acceleration_response(s: Sequence[float], k: Sequence[float], dist_r: float,
     return m11, m12, m12, m11, m11 * gr + m12 * gl, m12 * gr + m11 * gl, 0.0, 0.0
 
 
-_COMPILED: list[Callable[..., Any] | None] = []
+# The plant's kernel (plants/base.py, PlantKernel), run as Python by the methods below and
+# compiled by the loop. c = (dt, ode3_step's constants, the state's bound); s = ode3_step's state.
 
 
-def compiled_ode3_step() -> Callable[..., Any] | None:
-    """ode3_step compiled by numba (cached on disk beside this file), or None without numba.
+@jitable
+def analytic_step(c, s, ob, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
+    """One control step of the reduced model; an ideal torque sensor reads the motor torque,
+    not the disturbance."""
+    (ob[X], ob[Y], ob[PHI], ob[WR], ob[WL], ob[AR], ob[AL], ob[PX], ob[PY]) = ode3_step(
+        s, c[1], tau_r + dist_r, tau_l + dist_l)
+    ob[T] += c[0]
+    ob[TR] = tau_r
+    ob[TL] = tau_l
 
-    Compiled on first use, not at import: a process that only runs MuJoCo never pays for it.
-    """
-    if not _COMPILED:
-        try:
-            import numba
-        except ImportError:
-            _COMPILED.append(None)
-        else:
-            _COMPILED.append(numba.njit(cache=True)(ode3_step))
-    return _COMPILED[0]
+
+@jitable
+def analytic_health(c, s, ob) -> bool:
+    """Seven comparisons, each false for NaN and infinity as for anything beyond the bound."""
+    lim = c[2]
+    return (abs(s[0]) <= lim and abs(s[1]) <= lim and abs(s[2]) <= lim and abs(s[3]) <= lim
+            and abs(s[4]) <= lim and abs(s[5]) <= lim and abs(s[6]) <= lim)
+
+
+@jitable
+def analytic_respond(c, s, ob, dist_r: float, dist_l: float, resp) -> None:
+    """The acceleration response at the current state, into `resp`."""
+    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6],
+     resp[7]) = acceleration_response(s, c[1], dist_r, dist_l)
+
+
+@jitable
+def analytic_refine(c, s, tau_r: float, tau_l: float, resp) -> bool:
+    """The reduced model is affine in tau: the response holds at any torques."""
+    return True
 
 
 class AnalyticPlant:
@@ -117,7 +141,7 @@ class AnalyticPlant:
 
     def __init__(self, params: RobotParams, dt: float = 0.001, *, compiled: bool = True
                  ) -> None:
-        """`compiled=False` runs ode3_step as Python even where numba is installed."""
+        """`compiled=False` keeps its runs in the Python loop even where numba is installed."""
         self.params = params
         self.dt = float(dt)
         (a, c), _ = ReducedModel(params).M
@@ -128,39 +152,51 @@ class AnalyticPlant:
         # ode3_step's constants, in its order (plain floats: see ode3_step's docstring).
         self._k = tuple(float(v) for v in (self.dt, p.r / 2.0, p.r / (2.0 * p.b), cor,
                                            a / det, -c / det, p.d))
-        kernel = compiled_ode3_step() if compiled else None
-        self.compiled = kernel is not None
-        self._step = kernel if kernel is not None else ode3_step
+        # Offered to the compiled loop where asked for and numba is there to compile it.
+        self.compiled = bool(compiled) and find_spec("numba") is not None
+        self._s = np.zeros(7)  # ode3_step's state, updated in place
+        # The observation and the response as lists for the kernel run as Python, as arrays for
+        # compiled code (the loop copies one into the other: PlantKernel); the state's memory as
+        # a memoryview there (Python floats).
+        self._ob = np.zeros(len(OBS))
+        self._resp = np.full(RESPONSE_SIZE, math.nan)
+        self.response = self._resp.tolist()
+        self._c = (self.dt, self._k, _LIMIT)
+        self._py = self._kernel(memoryview(self._s), self._ob.tolist(), self.response)
         self.obs = Observation()
-        self.response = [math.nan] * RESPONSE_SIZE
         self.reset(0.0, 0.0, 0.0)
 
-    def reset(self, x: float, y: float, phi: float, wr: float = 0.0, wl: float = 0.0) -> None:
-        s = [float(x), float(y), float(phi), 0.0, 0.0, float(wr), float(wl)]
-        if self.compiled:
-            import numpy as np
+    def _kernel(self, s, ob, resp) -> PlantKernel:
+        return PlantKernel(analytic_step, analytic_health, self._c, s, ob, resp,
+                           analytic_respond, analytic_refine, analytic_step)
 
-            self._s: Any = np.array(s)  # numba's state: a float64 array, updated in place
-        else:
-            self._s = s
-        o = self.obs
-        o.t = 0.0
-        o.ar = o.al = o.tr = o.tl = 0.0
-        o.x, o.y, o.phi = s[0], s[1], s[2]
-        o.px = s[0] + self._d * math.cos(s[2])
-        o.py = s[1] + self._d * math.sin(s[2])
-        o.wr, o.wl = s[5], s[6]
+    def kernel(self, compiled: bool) -> PlantKernel | None:
+        """The plant's step as a PlantKernel (plants/base.py); for compiled code only where the
+        plant was built `compiled`."""
+        if not compiled:
+            return self._py
+        return self._kernel(self._s, self._ob, self._resp) if self.compiled else None
+
+    def reset(self, x: float, y: float, phi: float, wr: float = 0.0, wl: float = 0.0) -> None:
+        self._s[:] = (float(x), float(y), float(phi), 0.0, 0.0, float(wr), float(wl))
+        s = self._s.tolist()
+        ob = self._py.obs
+        ob[T] = ob[AR] = ob[AL] = ob[TR] = ob[TL] = 0.0
+        ob[X], ob[Y], ob[PHI] = s[0], s[1], s[2]
+        ob[PX] = s[0] + self._d * math.cos(s[2])
+        ob[PY] = s[1] + self._d * math.sin(s[2])
+        ob[WR], ob[WL] = s[5], s[6]
+        self.obs.load(ob)
 
     def step(self, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
-        o = self.obs
-        (o.x, o.y, o.phi, o.wr, o.wl, o.ar, o.al, o.px, o.py) = self._step(
-            self._s, self._k, tau_r + dist_r, tau_l + dist_l)
-        o.t += self.dt
-        o.tr, o.tl = tau_r, tau_l  # an ideal torque sensor: the motor torque, not the disturbance
+        k = self._py
+        analytic_step(k.constants, k.state, k.obs, tau_r, tau_l, dist_r, dist_l)
+        self.obs.load(k.obs)
 
     def respond(self, dist_r: float, dist_l: float) -> None:
         """The acceleration response at the current state (plants/base.py)."""
-        self.response[:] = acceleration_response(self._s, self._k, dist_r, dist_l)
+        k = self._py
+        analytic_respond(k.constants, k.state, k.obs, dist_r, dist_l, k.response)
 
     # The reduced model is affine in tau: respond leaves nothing half done.
     step_responded = step
@@ -176,15 +212,11 @@ class AnalyticPlant:
         return tuple(float(v) for v in self._s)
 
     def health(self) -> str | None:
-        """Called after every step: the common case is seven comparisons (each false for NaN,
-        infinity and anything beyond the bound)."""
-        s = self._s.tolist() if self.compiled else self._s
-        x, y, phi, thr, thl, wr, wl = s
-        L = _LIMIT
-        if (abs(x) <= L and abs(y) <= L and abs(phi) <= L and abs(thr) <= L and abs(thl) <= L
-                and abs(wr) <= L and abs(wl) <= L):
+        """Called after every step: the common case is analytic_health's seven comparisons."""
+        k = self._py
+        if analytic_health(k.constants, k.state, k.obs):
             return None
-        for v in s:
+        for v in self._s.tolist():
             if not math.isfinite(v):
                 return "non-finite state"
             if abs(v) > _LIMIT:

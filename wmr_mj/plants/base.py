@@ -8,7 +8,10 @@ internals or the injected disturbance.
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from collections.abc import Callable
+from typing import Any, NamedTuple, Protocol
+
+from wmr_mj.schema import OBS, RESPONSE_SIZE
 
 
 class Observation:
@@ -19,7 +22,7 @@ class Observation:
     controller uses them, which is what the AFC recursion assumes.
     """
 
-    __slots__ = ("t", "x", "y", "phi", "px", "py", "wr", "wl", "ar", "al", "tr", "tl")
+    __slots__ = OBS  # wmr_mj/schema.py: the observation array's layout
 
     def __init__(self) -> None:
         self.t = 0.0
@@ -34,6 +37,41 @@ class Observation:
 
     def is_finite(self) -> bool:
         return all(math.isfinite(getattr(self, k)) for k in self.__slots__)
+
+    def load(self, ob) -> None:
+        """Read every field from an observation array (wmr_mj/schema.py's OBS order)."""
+        (self.t, self.x, self.y, self.phi, self.px, self.py, self.wr, self.wl, self.ar,
+         self.al, self.tr, self.tl) = ob
+
+
+class PlantKernel(NamedTuple):
+    """A plant's step as plain scalar functions over arrays (docs/api.md, the kernel contract):
+    what the loop body (wmr_mj/body.py) calls, compiled or not.
+
+    - step(c, s, ob, tau_r, tau_l, dist_r, dist_l): one control step; writes the observation
+      array `ob` (schema.OBS) in place;
+    - health(c, s, ob) -> bool: True while the simulation is sound (the plant's `health()` then
+      says why not);
+    - respond(c, s, ob, dist_r, dist_l, resp), refine(c, s, tau_r, tau_l, resp) -> bool,
+      step_responded(c, s, ob, tau_r, tau_l, dist_r, dist_l): the algebraic AFC loop's (see
+      below), or None where the plant has none;
+    - constants `c`, state `s`: what those functions read and write, live (the plant's own
+      memory); `obs` the observation array, `response` the response array (RESPONSE_SIZE).
+
+    The Python kernel's `obs` and `response` are the plant's current ones (its methods use that
+    kernel); the compiled kernel's may be other memory: the loop copies the Python kernel's into
+    them before a compiled run and back after it.
+    """
+
+    step: Callable[..., None]
+    health: Callable[..., bool]
+    constants: Any
+    state: Any
+    obs: Any
+    response: Any
+    respond: Callable[..., None] | None = None
+    refine: Callable[..., bool] | None = None
+    step_responded: Callable[..., None] | None = None
 
 
 class Plant(Protocol):
@@ -63,6 +101,12 @@ class Plant(Protocol):
         """Contact events with the environment so far (0 for a plant without one)."""
         ...
 
+    def kernel(self, compiled: bool) -> PlantKernel | None:
+        """Its step as a PlantKernel: arguments numba can compile against where `compiled`
+        (addresses, numpy arrays), fast to index in CPython otherwise (the same memory); None
+        where it has none (the loop then cannot run it)."""
+        ...
+
 
 # A plant that can close the algebraic AFC loop also offers (the built-in ones do):
 #
@@ -73,7 +117,8 @@ class Plant(Protocol):
 #   step_responded(tau_r, tau_l, dist_r, dist_l): the step that completes one begun by respond.
 #
 # The loop hands `response` to the controller: the disturbance reaches it only through there.
-RESPONSE_SIZE = 8
+# (RESPONSE_SIZE, the response's layout: wmr_mj/schema.py.)
+__all__ = ["RESPONSE_SIZE", "Observation", "Plant", "PlantKernel", "wrap_angle"]
 
 
 def wrap_angle(a: float) -> float:

@@ -8,7 +8,9 @@ directly: MuJoCo evaluates its sensors (the model's jointvel `speed_*`) before i
 after mj_step they still hold the speeds the step started from, while the pose is the new one.
 The analytic plant reports the speeds at the end of its step too.
 
-Every array used per step is looked up once here: named access costs microseconds a call.
+Every array used per step is looked up once here: named access costs microseconds a call. The
+step itself is the kernel below (mujoco_step and the others): plain scalar code over MjData's
+arrays, which the methods run as Python and the compiled loop compiles (the same bits).
 """
 
 from __future__ import annotations
@@ -16,21 +18,25 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable, Iterator
-from math import atan2, cos, sin
+from math import atan2, cos, isfinite, sin
 
 import mujoco
 import numpy as np
 
+from wmr_mj.jitable import jitable
 from wmr_mj.model import build_model
 from wmr_mj.params import RobotParams
-from wmr_mj.plants.base import RESPONSE_SIZE, Observation
+from wmr_mj.plants.base import Observation, PlantKernel
+from wmr_mj.schema import AL, AR, OBS, PHI, PX, PY, RESPONSE_SIZE, TL, TR, WL, WR, T, X, Y
 
 # Warnings that mean the integration is no longer trustworthy.
 _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                  mujoco.mjtWarning.mjWARN_BADQVEL)
 _SETTLE_S = 0.5
 _TWO_PI = 2.0 * math.pi
-_mj_step = mujoco.mj_step  # a module global, not an attribute lookup on mujoco every step
+# Module globals, not an attribute lookup on mujoco every step. Compiled code calls MuJoCo's C
+# entry points by these same names (wmr_mj/kernels.py gives numba an implementation of each).
+_mj_step = mujoco.mj_step
 _mj_step1, _mj_step2, _mj_forward_skip = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_forwardSkip
 # The acceleration response (respond): MuJoCo's acceleration stage (actuation, smooth
 # dynamics, the constraint solver) evaluated again on the state mj_step1 computed, sensors
@@ -86,24 +92,30 @@ class MujocoPlant:
         self._touch_all = int(m.sensor("touch_all").adr[0])
         self._touch_floor = int(m.sensor("touch_floor").adr[0])
         self._ar, self._al = int(m.actuator("wheel_right").id), int(m.actuator("wheel_left").id)
-        # Cached views: MjData's attributes build a new numpy view on each access.
-        self._qpos, self._qvel, self._qacc = d.qpos, d.qvel, d.qacc
-        self._ctrl, self._qfrc = d.ctrl, d.qfrc_applied
-        self._sens = d.sensordata
-        # A live view of MuJoCo's warning counters from the first bad one to the last: any()
-        # over it is health()'s per-step test, which then looks at which one.
-        bad = sorted(int(w) for w in _BAD_WARNINGS)
-        self._warn_span = memoryview(d.warning.number)[bad[0]:bad[-1] + 1]
         self._env_geoms = np.array(
             [i for i in range(m.ngeom) if (m.geom(i).name or "").startswith(env_geom_prefix)],
             dtype=int)
-        self._has_env = bool(self._env_geoms.size)
         self._d = float(params.d)
-        self._in_contact = False
-        self._contact_events = 0
-        self.contact_steps = 0
+        # The kernel's memory (mujoco_step and the others below): MjData's own arrays, the
+        # observation, the response, the contact counters (in contact, events, steps).
+        # The observation and the response as lists for the kernel run as Python (indexing a
+        # list is the cheapest there), as arrays for compiled code: the loop copies one into the
+        # other before a compiled run and back after (PlantKernel).
+        self._ob = np.zeros(len(OBS))
+        self._resp = np.full(RESPONSE_SIZE, math.nan)
+        self.response = self._resp.tolist()
+        self._counts = np.zeros(3, dtype=np.int64)
+        # Cached views: MjData's attributes build a new numpy view on each access.
+        self._arrays = (d.qpos, d.qvel, d.qacc, d.sensordata, d.ctrl, d.qfrc_applied,
+                        d.warning.number, self._counts)
+        self._index = (float(self.dt), self._d, self._ar, self._al, self._vr, self._vl,
+                       self._str, self._stl, self._touch_all, self._touch_floor,
+                       bool(self._env_geoms.size), *(int(w) for w in _BAD_WARNINGS))
+        # MjData's memory as memoryviews, for the kernel run as Python: indexing one gives a
+        # Python float, several times cheaper than a numpy scalar, downstream too.
+        self._py = self._kernel((m, d), tuple(memoryview(a) for a in self._arrays),
+                                self._ob.tolist(), self.response)
         self.obs = Observation()
-        self.response = [math.nan] * RESPONSE_SIZE
         self._rest_qpos = self._settle()
         self.reset(0.0, 0.0, 0.0)
 
@@ -155,14 +167,33 @@ class MujocoPlant:
         d.qfrc_applied[:] = 0.0
         with keeping_warnings():
             mujoco.mj_forward(m, d)
-        self._in_contact = False
-        self._contact_events = 0
-        self.contact_steps = 0
-        o = self.obs
-        o.phi = phi
-        self._observe()
-        o.t = 0.0
-        o.ar = o.al = o.tr = o.tl = 0.0
+        self._counts[:] = 0
+        k = self._py
+        ob = k.obs
+        ob[T] = ob[AR] = ob[AL] = 0.0
+        (ob[X], ob[Y], ob[PHI], ob[PX], ob[PY], ob[WR], ob[WL], ob[TR], ob[TL]) = observe(
+            k.state[0], k.state[1], k.state[3], phi, self._d, self._vr, self._vl, self._str,
+            self._stl)
+        ob[TR] = ob[TL] = 0.0
+        self.obs.load(ob)
+
+    def _kernel(self, md: tuple, arrays: tuple, ob, resp) -> PlantKernel:
+        return PlantKernel(mujoco_step, mujoco_health, md + self._index, arrays, ob, resp,
+                           mujoco_respond, mujoco_refine, mujoco_step_responded)
+
+    def kernel(self, compiled: bool) -> PlantKernel:
+        """The plant's step as a PlantKernel (plants/base.py): model and data as the bindings'
+        objects for Python, as their addresses for compiled code (wmr_mj/kernels.py binds the
+        mj_* calls to MuJoCo's C entry points), on the same memory."""
+        if not compiled:
+            return self._py
+        return self._kernel((self.model._address, self.data._address), self._arrays, self._ob,
+                            self._resp)
+
+    @property
+    def contact_steps(self) -> int:
+        """Steps so far that touched the environment."""
+        return int(self._counts[2])
 
     def stepping(self) -> contextlib.AbstractContextManager[None]:
         """The block within which the plant is stepped (run_loop enters it): MuJoCo's warnings
@@ -171,13 +202,9 @@ class MujocoPlant:
         return keeping_warnings()
 
     def step(self, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
-        ctrl, qfrc = self._ctrl, self._qfrc
-        ctrl[self._ar] = tau_r
-        ctrl[self._al] = tau_l
-        qfrc[self._vr] = dist_r
-        qfrc[self._vl] = dist_l
-        _mj_step(self.model, self.data)
-        self._after_step()
+        k = self._py
+        mujoco_step(k.constants, k.state, k.obs, tau_r, tau_l, dist_r, dist_l)
+        self.obs.load(k.obs)
 
     def respond(self, dist_r: float, dist_l: float) -> None:
         """The wheel accelerations' response to the wheel torques at this instant (plants/
@@ -186,33 +213,8 @@ class MujocoPlant:
         torques of the last step and at a unit more on each wheel. Exact where that response is
         affine, that is, while no contact changes state between those torques and the solved
         ones (docs/paper-mapping.md measures it). step_responded completes the step."""
-        m, d = self.model, self.data
-        ctrl, qfrc, qacc = self._ctrl, self._qfrc, self._qacc
-        ar, al, vr, vl = self._ar, self._al, self._vr, self._vl
-        qfrc[vr] = dist_r
-        qfrc[vl] = dist_l
-        _mj_step1(m, d)
-        tr, tl = ctrl.item(ar), ctrl.item(al)
-        _mj_forward_skip(m, d, STAGE_VEL, 1)
-        a0r, a0l = qacc.item(vr), qacc.item(vl)
-        self._linearise(tr, tl, a0r, a0l, PERTURBATION, PERTURBATION)
-
-    def _linearise(self, tr: float, tl: float, a0r: float, a0l: float, hr: float,
-                   hl: float) -> None:
-        """self.response from the accelerations (a0r, a0l) at torques (tr, tl) and the
-        acceleration stage at hr more on the right wheel, then hl more on the left."""
-        m, d = self.model, self.data
-        ctrl, qacc = self._ctrl, self._qacc
-        ar, al, vr, vl = self._ar, self._al, self._vr, self._vl
-        ctrl[ar] = tr + hr
-        _mj_forward_skip(m, d, STAGE_VEL, 1)
-        a1r, a1l = qacc.item(vr), qacc.item(vl)
-        ctrl[ar] = tr
-        ctrl[al] = tl + hl
-        _mj_forward_skip(m, d, STAGE_VEL, 1)
-        a2r, a2l = qacc.item(vr), qacc.item(vl)
-        ctrl[al] = tl
-        self.response[:] = linear_response(tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+        k = self._py
+        mujoco_respond(k.constants, k.state, k.obs, dist_r, dist_l, k.response)
 
     def refine(self, tau_r: float, tau_l: float) -> bool:
         """Whether the response predicts the wheel accelerations of these (solved) torques: the
@@ -220,20 +222,19 @@ class MujocoPlant:
         the linearisation and them), re-linearise there, perturbing toward where the solve
         moved (so that a kink on the way is crossed), and say False: the algebraic loop is then
         solved again, a Newton iteration."""
-        m, d = self.model, self.data
-        ctrl, qacc = self._ctrl, self._qacc
-        ar, al, vr, vl = self._ar, self._al, self._vr, self._vl
-        ctrl[ar] = tau_r
-        ctrl[al] = tau_l
-        _mj_forward_skip(m, d, STAGE_VEL, 1)
-        a0r, a0l = qacc.item(vr), qacc.item(vl)
-        resp = self.response
-        if response_holds(resp, tau_r, tau_l, a0r, a0l):
-            return True
-        hr = PERTURBATION if tau_r >= resp[6] else -PERTURBATION
-        hl = PERTURBATION if tau_l >= resp[7] else -PERTURBATION
-        self._linearise(tau_r, tau_l, a0r, a0l, hr, hl)
-        return False
+        k = self._py
+        return mujoco_refine(k.constants, k.state, tau_r, tau_l, k.response)
+
+    def step_responded(self, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
+        """The rest of a step begun by respond: mj_step2 with these torques (the state's
+        position and velocity stages are respond's mj_step1)."""
+        k = self._py
+        mujoco_step_responded(k.constants, k.state, k.obs, tau_r, tau_l, dist_r, dist_l)
+        self.obs.load(k.obs)
+
+    @property
+    def env_contacts(self) -> int:
+        return int(self._counts[1])
 
     def response_matrix(self) -> tuple[float, float, float, float]:
         """A of the acceleration response at the current state without disturbance, (A11, A12,
@@ -247,70 +248,23 @@ class MujocoPlant:
         with keeping_warnings():
             mujoco.mj_step1(m, d)
             for h in ((0.0, 0.0), (PERTURBATION, 0.0), (0.0, PERTURBATION)):
-                d.ctrl[self._ar] = self._ctrl[self._ar] + h[0]
-                d.ctrl[self._al] = self._ctrl[self._al] + h[1]
+                d.ctrl[self._ar] = self.data.ctrl[self._ar] + h[0]
+                d.ctrl[self._al] = self.data.ctrl[self._al] + h[1]
                 mujoco.mj_forwardSkip(m, d, STAGE_VEL, 1)
                 a += [float(d.qacc[self._vr]), float(d.qacc[self._vl])]
         return linear_response(0.0, 0.0, *a, PERTURBATION, PERTURBATION)[:4]
 
-    def step_responded(self, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
-        """The rest of a step begun by respond: mj_step2 with these torques (the state's
-        position and velocity stages are respond's mj_step1)."""
-        ctrl = self._ctrl
-        ctrl[self._ar] = tau_r
-        ctrl[self._al] = tau_l
-        _mj_step2(self.model, self.data)
-        self._after_step()
-
-    def _after_step(self) -> None:
-        """What the sensors read after mj_step, or after mj_step2."""
-        o = self.obs
-        # .item() returns a Python float: every later operation on it is plain float arithmetic
-        # (a numpy scalar costs several times as much per operation, downstream too).
-        qacc = self._qacc
-        o.ar = qacc.item(self._vr)
-        o.al = qacc.item(self._vl)
-        s = self._observe()
-        if self._has_env:
-            self._count_contact(s[self._touch_all] > s[self._touch_floor])
-
-    def _observe(self) -> list[float]:
-        # One tolist() per array: a list of Python floats costs about as much as two numpy
-        # scalar reads and makes all the arithmetic below (and in the controller) float-only.
-        o, s = self.obs, self._sens.tolist()
-        o.t = self.data.time
-        (o.x, o.y, o.phi, o.px, o.py, o.wr, o.wl, o.tr, o.tl) = observe(
-            self._qpos.tolist(), self._qvel.tolist(), s, o.phi, self._d, self._vr, self._vl,
-            self._str, self._stl)
-        return s
-
-    def _count_contact(self, touching: bool) -> None:
-        """Count a step touching the environment, and a contact event where one begins."""
-        if touching:
-            self.contact_steps += 1
-            if not self._in_contact:
-                self._contact_events += 1
-        self._in_contact = touching
-
-    @property
-    def env_contacts(self) -> int:
-        return self._contact_events
-
     def health(self) -> str | None:
-        """Called after every step: the common case costs a scan of three counters and four
+        """Called after every step: the common case is mujoco_health's three counters and four
         finiteness tests."""
-        o = self.obs
-        isfinite = math.isfinite
-        if not any(self._warn_span) and isfinite(o.x) and isfinite(o.y) and isfinite(o.wr) \
-                and isfinite(o.wl):
+        k = self._py
+        if mujoco_health(k.constants, k.state, k.obs):
             return None
         for w in _BAD_WARNINGS:
             stat = self.data.warning[int(w)]
             if stat.number > 0:
                 return instability_reason(self.model, w, int(stat.lastinfo))
-        if not (isfinite(o.x) and isfinite(o.y) and isfinite(o.wr) and isfinite(o.wl)):
-            return "non-finite state"
-        return None
+        return "non-finite state"
 
     def qpos(self) -> np.ndarray:
         """A copy of the full configuration (for rendering a frame later)."""
@@ -351,6 +305,114 @@ def instability_reason(model: mujoco.MjModel, warning: mujoco.mjtWarning, index:
             f"{part} (joint {name}, {where}){raw}")
 
 
+# The plant's kernel (plants/base.py, PlantKernel), run as Python by the methods above and
+# compiled by the loop. c = (model, data, dt, d, actuator r, l, wheel dof r, l, torque sensor
+# r, l, touch_all, touch_floor, has an environment, the three bad warnings); s = (qpos, qvel,
+# qacc, sensordata, ctrl, qfrc_applied, warning counters, contact counters).
+
+
+@jitable
+def mujoco_step(c, s, ob, tau_r: float, tau_l: float, dist_r: float, dist_l: float) -> None:
+    """One control step: the torques to the actuators, the disturbance to the wheel joints
+    (no sensor sees it), mj_step, then what the sensors read."""
+    ctrl, qfrc = s[4], s[5]
+    ctrl[c[4]] = tau_r
+    ctrl[c[5]] = tau_l
+    qfrc[c[6]] = dist_r
+    qfrc[c[7]] = dist_l
+    _mj_step(c[0], c[1])
+    _after_step(c, s, ob)
+
+
+@jitable
+def mujoco_step_responded(c, s, ob, tau_r: float, tau_l: float, dist_r: float,
+                          dist_l: float) -> None:
+    """The rest of a step begun by mujoco_respond: mj_step2 with these torques."""
+    ctrl = s[4]
+    ctrl[c[4]] = tau_r
+    ctrl[c[5]] = tau_l
+    _mj_step2(c[0], c[1])
+    _after_step(c, s, ob)
+
+
+@jitable
+def _after_step(c, s, ob) -> None:
+    """What the sensors read after mj_step or mj_step2, and the contact count."""
+    qacc, sens = s[2], s[3]
+    ob[AR] = qacc[c[6]]
+    ob[AL] = qacc[c[7]]
+    # MuJoCo's own clock is time += timestep: the same sums.
+    ob[T] += c[2]
+    (ob[X], ob[Y], ob[PHI], ob[PX], ob[PY], ob[WR], ob[WL], ob[TR], ob[TL]) = observe(
+        s[0], s[1], sens, ob[PHI], c[3], c[6], c[7], c[8], c[9])
+    if c[12]:
+        n = s[7]
+        if sens[c[10]] > sens[c[11]]:
+            n[2] += 1
+            if not n[0]:
+                n[1] += 1
+            n[0] = 1
+        else:
+            n[0] = 0
+
+
+@jitable
+def mujoco_health(c, s, ob) -> bool:
+    """No bad-value warning, and a finite pose and wheel speeds."""
+    warn = s[6]
+    if warn[c[13]] > 0 or warn[c[14]] > 0 or warn[c[15]] > 0:
+        return False
+    return isfinite(ob[X]) and isfinite(ob[Y]) and isfinite(ob[WR]) and isfinite(ob[WL])
+
+
+@jitable
+def mujoco_respond(c, s, ob, dist_r: float, dist_l: float, resp) -> None:
+    """MujocoPlant.respond, into `resp`."""
+    qfrc, ctrl, qacc = s[5], s[4], s[2]
+    qfrc[c[6]] = dist_r
+    qfrc[c[7]] = dist_l
+    _mj_step1(c[0], c[1])
+    tr, tl = ctrl[c[4]], ctrl[c[5]]
+    _mj_forward_skip(c[0], c[1], STAGE_VEL, 1)
+    a0r, a0l = qacc[c[6]], qacc[c[7]]
+    _linearise(c, s, tr, tl, a0r, a0l, PERTURBATION, PERTURBATION, resp)
+
+
+@jitable
+def _linearise(c, s, tr: float, tl: float, a0r: float, a0l: float, hr: float, hl: float,
+               resp) -> None:
+    """`resp` from the accelerations (a0r, a0l) at torques (tr, tl) and the acceleration stage
+    at hr more on the right wheel, then hl more on the left."""
+    ctrl, qacc = s[4], s[2]
+    ctrl[c[4]] = tr + hr
+    _mj_forward_skip(c[0], c[1], STAGE_VEL, 1)
+    a1r, a1l = qacc[c[6]], qacc[c[7]]
+    ctrl[c[4]] = tr
+    ctrl[c[5]] = tl + hl
+    _mj_forward_skip(c[0], c[1], STAGE_VEL, 1)
+    a2r, a2l = qacc[c[6]], qacc[c[7]]
+    ctrl[c[5]] = tl
+    (resp[0], resp[1], resp[2], resp[3], resp[4], resp[5], resp[6], resp[7]) = linear_response(
+        tr, tl, a0r, a0l, a1r, a1l, a2r, a2l, hr, hl)
+
+
+@jitable
+def mujoco_refine(c, s, tau_r: float, tau_l: float, resp) -> bool:
+    """MujocoPlant.refine, on `resp`."""
+    ctrl, qacc = s[4], s[2]
+    ctrl[c[4]] = tau_r
+    ctrl[c[5]] = tau_l
+    _mj_forward_skip(c[0], c[1], STAGE_VEL, 1)
+    a0r, a0l = qacc[c[6]], qacc[c[7]]
+    if response_holds(resp, tau_r, tau_l, a0r, a0l):
+        return True
+    hr = PERTURBATION if tau_r >= resp[6] else -PERTURBATION
+    hl = PERTURBATION if tau_l >= resp[7] else -PERTURBATION
+    _linearise(c, s, tau_r, tau_l, a0r, a0l, hr, hl, resp)
+    return False
+
+
+@jitable
 def observe(q, v, s, phi: float, d: float, vr: int, vl: int, str_: int, stl: int
             ) -> tuple[float, float, float, float, float, float, float, float, float]:
     """What the sensors read from qpos `q`, qvel `v` and sensordata `s` after a step: x, y, phi
@@ -364,6 +426,7 @@ def observe(q, v, s, phi: float, d: float, vr: int, vl: int, str_: int, stl: int
     return (x, y, phi, x + d * cos(phi), y + d * sin(phi), v[vr], v[vl], s[str_], s[stl])
 
 
+@jitable
 def linear_response(tr: float, tl: float, a0r: float, a0l: float, a1r: float, a1l: float,
                     a2r: float, a2l: float, hr: float, hl: float
                     ) -> tuple[float, float, float, float, float, float, float, float]:
@@ -374,6 +437,7 @@ def linear_response(tr: float, tl: float, a0r: float, a0l: float, a1r: float, a1
             tr, tl)
 
 
+@jitable
 def response_holds(resp, tr: float, tl: float, ar: float, al: float) -> bool:
     """Whether the response resp predicts the accelerations (ar, al) measured at torques
     (tr, tl), within RESPONSE_ATOL + RESPONSE_RTOL |a|."""

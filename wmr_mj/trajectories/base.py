@@ -21,6 +21,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from wmr_mj.errors import InputError
+from wmr_mj.schema import REF
 
 # The paper's simulation lasts 360 s (Sec. 4), one lap of each closed path.
 PAPER_PERIOD = 360.0
@@ -87,8 +88,9 @@ PAPER_ROUTE = Timing(speed=PAPER_ROUTE_SPEED)
 
 # Column order of `tabulate`: position, velocity, acceleration of P, then the tangent heading
 # psi = atan2(vy, vx) (unwrapped, continuous) and its rate.
-COLUMNS: tuple[str, ...] = ("x", "y", "vx", "vy", "ax", "ay", "psi", "psi_dot")
-X, Y, VX, VY, AX, AY, PSI, PSI_DOT = range(8)
+# (wmr_mj/schema.py: the loop's one layout of it.)
+COLUMNS: tuple[str, ...] = REF
+X, Y, VX, VY, AX, AY, PSI, PSI_DOT = range(len(REF))
 
 
 @runtime_checkable
