@@ -59,7 +59,14 @@ a neighbour's burst of load slows both sides of a ratio alike.
    re-planned: a re-plan is an event, timed by the plan itself (figure 8, and metrics.json's
    laser.plan_s_max).
 
+11. controllers of one's own against bare mj_step, interleaved in the same rounds as the built-in
+   PD-AFC (compiled) and the bare loop, on the bench scenario (MuJoCo): `FastPD` below, written
+   to the kernel contract (docs/api.md) in this file, compiled (its compilation, once per
+   process, not timed: reported as `contract_compile_s`); and `PlainP`, a trivial controller
+   with only reset() and step(obs, ref), in the Python loop.
+
     .venv/bin/python bench/run.py --only gym    # one figure; the others in --out are kept
+    .venv/bin/python bench/run.py --only loop,controllers --rounds 5
 """
 
 from __future__ import annotations
@@ -85,12 +92,16 @@ if not os.environ.get("DISPLAY"):
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import math  # noqa: E402
+
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from wmr_mj.build import RunParts, build, initial_state  # noqa: E402
+from wmr_mj.controllers.kinematics import wheel_accelerations  # noqa: E402
 from wmr_mj.loop import run_loop  # noqa: E402
 from wmr_mj.scenario import resolve  # noqa: E402
+from wmr_mj.schema import PHI, PX, PY, WL, WR  # noqa: E402
 
 # The timed scenario: the target's "PD-AFC with the fuzzy estimate, sensors and disturbance".
 BENCH_OVERRIDES: dict[str, Any] = {
@@ -115,11 +126,14 @@ TARGETS = {
     "gym_over_mj_step": ("<=", 2.0),
     "plan_factory_s": ("<", 2.0),
     "laser_over_loop": ("<=", 0.10),
+    "builtin_over_mj_step": ("<=", 1.1),
+    "contract_over_mj_step": ("<=", 1.2),
+    "python_controller_over_mj_step": ("<=", 1.5),
 }
 
 
 # The cases main() measures, in its order (--only picks among them).
-CASES = ("run", "loop", "video", "algebraic", "parallel", "plan", "gym", "laser")
+CASES = ("run", "loop", "video", "algebraic", "parallel", "plan", "gym", "laser", "controllers")
 
 
 def scenario(plant: str, duration: float) -> dict[str, Any]:
@@ -134,13 +148,15 @@ def _restart(parts: RunParts) -> None:
     parts.controller.reset()
 
 
-def _loop_cost(parts: RunParts, n: int, compiled: bool = True) -> tuple[float, np.ndarray]:
+def _loop_cost(parts: RunParts, n: int, compiled: bool = True,
+               controller: Any = None) -> tuple[float, np.ndarray]:
     """CPU seconds per step of run_loop over n steps, and its log. `compiled=False`: the
-    Python loop (what a user's own controller or plant runs in)."""
+    Python loop (what a user's own controller or plant runs in); `controller` instead of the
+    scenario's."""
     _restart(parts)
     t0 = time.thread_time()
-    res = run_loop(parts.plant, parts.controller, parts.ref, parts.dist, parts.sensors, n,
-                   compiled=compiled)
+    res = run_loop(parts.plant, controller or parts.controller, parts.ref, parts.dist,
+                   parts.sensors, n, compiled=compiled)
     cost = (time.thread_time() - t0) / n
     if res.status != "ok":
         raise RuntimeError(f"the timed run ended {res.status}: {res.reason}")
@@ -311,6 +327,75 @@ def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
         "python_loop_over_mj_step": statistics.median(
             a / b for a, b in zip(python, bare, strict=True)),
     }
+
+
+# --- 11: controllers of one's own --------------------------------------------------------------
+
+class PlainP:
+    """A trivial controller of one's own: reset() and step(obs, ref) only (the Python loop)."""
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, o: Any, ref: Any) -> tuple[float, float]:
+        return 0.5 * (ref[0] - o.px), 0.5 * (ref[1] - o.py)
+
+
+class FastPD:
+    """A PD on P of one's own, written to the kernel contract (docs/api.md): compiled."""
+
+    def __init__(self, params: Any, kp: float = 25.0, kd: float = 10.0,
+                 inertia: float = 0.24) -> None:
+        self.constants = np.array([kp, kd, inertia, params.r, params.b, params.d,
+                                   0.5 * params.r])
+        self.state = np.zeros(0)
+
+    def reset(self) -> None:
+        pass
+
+    def kernel(self) -> Callable[..., tuple[float, float]]:
+        return fast_pd_step
+
+
+def fast_pd_step(c, s, ob, ref, resp, x):
+    """FastPD's step: plain scalar code over the observation array and the reference row."""
+    kp, kd, inertia, r, b, d, half_r = c[0], c[1], c[2], c[3], c[4], c[5], c[6]
+    co, si = math.cos(ob[PHI]), math.sin(ob[PHI])
+    v, w = half_r * (ob[WR] + ob[WL]), half_r * (ob[WR] - ob[WL]) / b
+    ux = ref[4] + kd * (ref[2] - (v * co - d * w * si)) + kp * (ref[0] - ob[PX])
+    uy = ref[5] + kd * (ref[3] - (v * si + d * w * co)) + kp * (ref[1] - ob[PY])
+    acc_r, acc_l = wheel_accelerations(ux, uy, co, si, v, w, d, b, r)
+    return inertia * acc_r, inertia * acc_l
+
+
+def measure_controllers(rounds: int, steps: int) -> dict[str, Any]:
+    mj = build(scenario("mujoco", steps * 0.001))
+    builtin, fast, plain = mj.controller, FastPD(mj.params), PlainP()
+    t0 = time.perf_counter()
+    _loop_cost(mj, 10, controller=fast)  # compiles (afresh in each process: not ours)
+    compile_s = time.perf_counter() - t0
+    for c in (builtin, plain):
+        _loop_cost(mj, min(steps, 500), controller=c)  # warm-up
+    cost: dict[str, list[float]] = {"bare": [], "builtin": [], "contract": [], "python": []}
+    for _ in range(rounds):
+        cost["bare"].append(_bare_cost(mj, steps))
+        cost["builtin"].append(_loop_cost(mj, steps, controller=builtin)[0])
+        cost["contract"].append(_loop_cost(mj, steps, controller=fast)[0])
+        cost["python"].append(_loop_cost(mj, steps, controller=plain)[0])
+    out: dict[str, Any] = {
+        "what": f"{rounds} interleaved rounds of {steps} steps on MuJoCo (bench scenario): bare "
+                "mj_step, PD-AFC compiled, FastPD (kernel contract) compiled, PlainP in the "
+                "Python loop; CPU time of this thread; medians of the per-round ratios",
+        "rounds": rounds, "steps": steps, "contract_compile_s": compile_s,
+    }
+    for key in ("bare", "builtin", "contract", "python"):
+        out[f"{key}_us_per_step"] = 1e6 * statistics.median(cost[key])
+    for key, name in (("builtin", "builtin_over_mj_step"),
+                      ("contract", "contract_over_mj_step"),
+                      ("python", "python_controller_over_mj_step")):
+        out[name] = statistics.median(a / b for a, b in zip(cost[key], cost["bare"],
+                                                            strict=True))
+    return out
 
 
 # --- 3, 4: memory and output cost of one 360 s run, in a child process --------------------------
@@ -719,6 +804,19 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
         rows.append(("laser / loop time (default rate)", "laser_over_loop",
                      las["laser_over_loop"], f"{las['laser_loop_us_per_step']:.2f} us vs "
                      f"{las['loop_us_per_step']:.2f} us per step"))
+    if "controllers" in results:
+        con = results["controllers"]
+        bare = f" vs {con['bare_us_per_step']:.2f} us"
+        rows += [
+            ("PD-AFC compiled / bare mj_step", "builtin_over_mj_step",
+             con["builtin_over_mj_step"], f"{con['builtin_us_per_step']:.2f} us{bare}"),
+            ("kernel-contract PD / bare mj_step", "contract_over_mj_step",
+             con["contract_over_mj_step"], f"{con['contract_us_per_step']:.2f} us{bare}; "
+             f"compiled in {con['contract_compile_s']:.1f} s"),
+            ("plain Python P / bare mj_step", "python_controller_over_mj_step",
+             con["python_controller_over_mj_step"], f"{con['python_us_per_step']:.2f} us{bare}"
+             "; the Python loop"),
+        ]
     return rows
 
 
@@ -748,6 +846,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", metavar="CASE[,CASE]",
                     help=f"measure only these of {','.join(CASES)}; the others' entries in --out "
                          "are kept")
+    ap.add_argument("--rounds", type=int, help="interleaved rounds of the in-process figures")
     ap.add_argument("--child-run", nargs=2, metavar=("DURATION", "DIR"), help=argparse.SUPPRESS)
     ap.add_argument("--jobs", type=int, default=2, help="workers of the parallel figure")
     ap.add_argument("--matrix-duration", type=float,
@@ -768,6 +867,8 @@ def main(argv: list[str] | None = None) -> int:
                                            or a.jobs != 2 else "results.json"))
     plan = ({"rounds": 7, "steps": 2000, "matrix_s": 60.0, "video_s": 6.0} if a.quick else
             {"rounds": 15, "steps": 4000, "matrix_s": 360.0, "video_s": 10.0})
+    if a.rounds:
+        plan["rounds"] = a.rounds
     t_all = time.perf_counter()
     results: dict[str, Any] = {}
     # The child first: RUSAGE_CHILDREN keeps the largest child so far (batch workers are larger).
@@ -779,7 +880,8 @@ def main(argv: list[str] | None = None) -> int:
                                                     a.jobs, subset)),
              ("plan", lambda: measure_plan(3 if a.quick else 5)),
              ("gym", lambda: measure_gym(plan["rounds"], plan["steps"])),
-             ("laser", lambda: measure_laser(plan["rounds"], plan["steps"]))]
+             ("laser", lambda: measure_laser(plan["rounds"], plan["steps"])),
+             ("controllers", lambda: measure_controllers(plan["rounds"], plan["steps"]))]
     if a.only:
         only = a.only.split(",")
         unknown = sorted(set(only) - set(CASES))

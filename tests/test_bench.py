@@ -126,10 +126,15 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                  "length_m": 25.0},
         "laser": {"laser_over_loop": 0.05, "laser_loop_us_per_step": 21.0,
                   "loop_us_per_step": 20.0},
+        "controllers": {"builtin_over_mj_step": 1.07, "contract_over_mj_step": 1.1,
+                        "python_controller_over_mj_step": 1.6, "bare_us_per_step": 7.0,
+                        "builtin_us_per_step": 7.5, "contract_us_per_step": 7.7,
+                        "python_us_per_step": 11.2, "contract_compile_s": 9.0},
     })
     assert set(summary) == set(bench.TARGETS)
     assert summary["output_over_loop"]["pass"] is False and "FAIL" in text
     assert summary["parallel_efficiency"]["pass"] is True
+    assert summary["python_controller_over_mj_step"]["pass"] is False
 
 
 def test_bench_laser_figure_is_a_ratio_of_loops_with_and_without_it():
