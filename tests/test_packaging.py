@@ -161,8 +161,9 @@ def test_the_installed_wheel_validates_and_runs_both_plants_from_elsewhere(insta
     m = json.loads((tmp_path / "mj" / "metrics.json").read_text())
     assert m["status"] == "ok" and m["metrics"]["rms_pos"] < 0.05
     # A controller the wheel declares as an entry point, by name (controllers/rivals).
+    # (Compiled it would be, as a kernel-contract controller: the Python loop, as above.)
     _run([cli, "run", "--plant", "analytic", "--duration", "1", "--controller", "dob",
-          "--no-rerun", "--out", "dob"], tmp_path)
+          "--no-rerun", "--out", "dob"], tmp_path, WMR_MJ_NO_COMPILE="1")
     m = json.loads((tmp_path / "dob" / "metrics.json").read_text())
     assert m["status"] == "ok" and m["scenario"]["controller"]["name"] == "dob"
 
