@@ -1,6 +1,8 @@
 """Stepper: one step of the loop body at a time with the torques given gives the bits of a run
 that computed those torques."""
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -22,8 +24,9 @@ def test_the_torques_of_a_run_stepped_again_give_its_bits(plant):
     assert res.status == "ok"
     again = build(resolve(overrides=over))
     stepper = Stepper(again.plant, again.sensors, again.ref, again.dist)
-    for tr, tl in res.log[:, [L_TAU_R, L_TAU_L]].tolist():
-        assert stepper.step(tr, tl) is None
+    with getattr(again.plant, "stepping", contextlib.nullcontext)():
+        for tr, tl in res.log[:, [L_TAU_R, L_TAU_L]].tolist():
+            assert stepper.step(tr, tl) is None
     cols = [i for i, c in enumerate(LOG_COLUMNS) if not c.startswith("in_")]
     assert np.array_equal(stepper.log[:, cols], res.log[:, cols])
     assert again.plant.obs.as_dict() == parts.plant.obs.as_dict()
