@@ -7,11 +7,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
-# A pair another change is taking apart: named here until it is gone, and only it.
-KNOWN = {frozenset({"wmr_mj.sweep", "wmr_mj.studies"})}
 
 
 def _modules() -> dict[str, Path]:
@@ -112,8 +108,4 @@ def test_the_scan_sees_a_cycle():
 
 
 def test_no_import_cycle_within_the_package():
-    found = cycles(import_graph())
-    known = [c for c in found if frozenset(c) in KNOWN]
-    assert [c for c in found if frozenset(c) not in KNOWN] == []
-    if known:
-        pytest.xfail(f"the known cycle {' <-> '.join(known[0])} is still there")
+    assert cycles(import_graph()) == []
