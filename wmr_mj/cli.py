@@ -88,6 +88,17 @@ def _non_negative_float(name: str):
     return parse
 
 
+def _port(text: str) -> int:
+    allowed = f"--port: got {text!r}; allowed: an integer from 0 (any free port) to 65535"
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(allowed) from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(allowed)
+    return v
+
+
 def _point(name: str):
     def parse(text: str) -> tuple[float, float]:
         allowed = f"{name}: got {text!r}; allowed: X,Y (two numbers within ±{MAX_MAGNITUDE:g} m)"
@@ -183,6 +194,11 @@ def _parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="open a .rrd recording in the rerun viewer")
     rp.add_argument("file")
+    rp.add_argument("--web", action="store_true",
+                    help="serve rerun's web viewer on 127.0.0.1 and print its address (no "
+                    "display needed); Ctrl-C stops it")
+    rp.add_argument("--port", type=_port, default=None,
+                    help="the web viewer's port with --web (0: any free port; default 9090)")
     return p
 
 
@@ -496,10 +512,21 @@ def _cmd_replay(a: argparse.Namespace) -> int:
     if magic not in RRD_MAGIC:
         raise InputError("FILE", a.file, "a rerun recording (its first bytes are RRF2, or "
                          f"RRF0/RRF1 for older ones; this file starts with {magic!r})")
-    import subprocess
+    from wmr_mj import replay
 
-    exe = Path(sys.executable).with_name("rerun")
-    return subprocess.call([str(exe) if exe.exists() else "rerun", str(path)])
+    if a.port is not None and not a.web:
+        raise InputError("--port", a.port, "only with --web")
+    try:
+        if not a.web:
+            replay.require_display(a.file)
+            return replay.open_native(path)
+        port = replay.DEFAULT_PORT if a.port is None else a.port
+        return replay.serve_web(path, port, lambda url: print(
+            f"wmr-mj replay: {path} in rerun's web viewer at {url} (Ctrl-C stops it)",
+            flush=True))
+    except replay.ViewerError as e:
+        print(f"wmr-mj: replay: {e}", file=sys.stderr)
+        return 1
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
