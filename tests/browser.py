@@ -166,8 +166,13 @@ class Browser:
                 self.events.append(msg)
         self.ws.sock.settimeout(30)
 
-    def screenshot(self) -> bytes:
-        return base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+    def screenshot(self, timeout: float = 120.0) -> bytes:
+        """A PNG of the page (software drawing of a busy page can take tens of seconds)."""
+        self.ws.sock.settimeout(timeout)
+        try:
+            return base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+        finally:
+            self.ws.sock.settimeout(30)
 
     def close(self) -> None:
         try:

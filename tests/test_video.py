@@ -54,7 +54,7 @@ def decode(path) -> tuple[dict, list[np.ndarray]]:
     return meta, [np.frombuffer(f, dtype=np.uint8).reshape(h, w, 3) for f in frames]
 
 
-@pytest.mark.parametrize("camera", ["chase", "top"])
+@pytest.mark.parametrize("camera", ["chase", "top", "overview"])
 def test_clip_has_configured_size_and_count(tmp_path, model, camera):
     clip = synthetic_clip(20)
     path = tmp_path / f"{camera}.mp4"

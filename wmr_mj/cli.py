@@ -288,10 +288,20 @@ def result_line(name: str, res: dict[str, Any], out: Path) -> str:
         m = res["metrics"]
         return (f"{name}: ok; rms_pos={m['rms_pos']:.4g} m, max_pos={m['max_pos']:.4g} m, "
                 f"effort_rms={m['effort_rms']:.4g} N m; "
-                f"{res['timing']['realtime_factor']:.1f}x real time -> {out}")
+                f"{_speed(res['timing'])} -> {out}")
     dt = float(res["scenario"]["dt"])
     t = res["diverged_at"] if status == "diverged" else res["timing"]["steps"] * dt
     return f"{name}: {status} at t={time_text(t, dt)} s ({res['reason']}) -> {out}"
+
+
+def _speed(timing: dict[str, Any]) -> str:
+    """The run's speed over its whole wall time (the loop and every file written, a video
+    included), and the loop's alone where the two differ."""
+    loop = timing["realtime_factor"]
+    total = timing.get("total_realtime_factor")
+    if total is None or f"{total:.1f}" == f"{loop:.1f}":
+        return f"{loop:.1f}x real time"
+    return f"{total:.1f}x real time (the loop alone {loop:.1f}x)"
 
 
 def _cmd_validate(a: argparse.Namespace) -> int:

@@ -52,6 +52,7 @@ def apply_params(spec: mujoco.MjSpec, p: RobotParams) -> None:
     box = spec.geom("chassis")
     box.size = [length / 2, p.chassis_half_width, p.chassis_thickness / 2]
     box.pos = [p.chassis_front - length / 2, 0.0, 0.0]
+    _size_visuals(spec, p)
 
     for side, y in (("right", -p.b), ("left", p.b)):
         body = spec.body(f"wheel_{side}")
@@ -76,6 +77,37 @@ def apply_params(spec: mujoco.MjSpec, p: RobotParams) -> None:
     spec.geom("castor_wheel").size = [p.castor_radius, 0.0, 0.0]
     spec.geom("castor_wheel_visual").size = [p.castor_radius, 0.01, 0.0]
     spec.joint("castor_swivel").damping = [p.castor_damping, 0.0, 0.0]
+
+
+def _size_visuals(spec: mujoco.MjSpec, p: RobotParams) -> None:
+    """The drawn frame, axle and wheel marks (class "visual": no contact, no mass) inside the
+    collision box, leaving the drive wheels and the castor's swept circle open to view."""
+    length, hw, half_t = p.chassis_front + p.chassis_rear, p.chassis_half_width, \
+        p.chassis_thickness / 2
+    rail = hw / 8
+    for side, sign in (("right", -1.0), ("left", 1.0)):
+        g = spec.geom(f"rail_{side}_visual")
+        g.size = [length / 2, rail, half_t]
+        g.pos = [p.chassis_front - length / 2, sign * (hw - rail), 0.0]
+    for name, x in (("rear_bar_visual", -p.chassis_rear + rail),
+                    ("front_bar_visual", p.chassis_front - rail)):
+        spec.geom(name).size = [rail, hw, half_t]
+        spec.geom(name).pos = [x, 0.0, 0.0]
+    gap = p.r / 2
+    x0 = p.r + gap
+    x1 = max(p.castor_x - p.castor_trail - p.castor_radius - gap, x0 + 2e-3)
+    deck = spec.geom("deck_visual")
+    deck.size = [(x1 - x0) / 2, hw, half_t / 2]
+    deck.pos = [(x0 + x1) / 2, 0.0, 0.0]
+    nose = spec.geom("nose_visual")
+    nose.size = [rail, hw / 2, half_t / 8]
+    nose.pos = [p.chassis_front - rail, 0.0, half_t]
+    axle = spec.geom("axle_visual")
+    axle.fromto = [0.0, -p.b, 0.0, 0.0, p.b, 0.0]
+    axle.size = [p.r / 10, 0.0, 0.0]
+    for side in ("right", "left"):
+        spec.geom(f"wheel_{side}_mark").size = [0.8 * p.r, 0.6 * p.wheel_width, 0.12 * p.r]
+    spec.geom("castor_wheel_mark").size = [0.8 * p.castor_radius, 0.012, 0.12 * p.castor_radius]
 
 
 def load_spec() -> mujoco.MjSpec:

@@ -83,14 +83,15 @@ def provenance(seed: int) -> dict[str, Any]:
             "python": sys.version.split()[0]}
 
 
-VIDEO_FPS = 30.0
+VIDEO_FPS = 30.0  # the default of video.fps (outputs/video_options.py)
 
 
 class Progress:
     """A one-line progress bar on a terminal; silent otherwise."""
 
-    def __init__(self, label: str, enabled: bool | None = None) -> None:
+    def __init__(self, label: str, enabled: bool | None = None, unit: str = "steps") -> None:
         self.label = label
+        self.unit = unit
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
         self._last = -1
 
@@ -100,7 +101,7 @@ class Progress:
         pct = int(100 * k / n)
         if pct != self._last:
             self._last = pct
-            sys.stderr.write(f"\r{self.label}: {pct:3d}% ({k}/{n} steps)")
+            sys.stderr.write(f"\r{self.label}: {pct:3d}% ({k}/{n} {self.unit})")
             if k >= n:
                 sys.stderr.write("\n")
             sys.stderr.flush()
@@ -172,7 +173,7 @@ def execute(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
     with FolderLock(out):
         clear_run_files(out)
         outcome = _simulate(sc, parts, video=video, progress=progress)
-        write_run(Path(out), outcome, rerun=rerun, video=video, keep=keep)
+        write_run(Path(out), outcome, rerun=rerun, video=video, keep=keep, progress=progress)
         return outcome
 
 
@@ -193,7 +194,7 @@ def _simulate(sc: dict[str, Any], parts: RunParts, *, video: bool, progress: boo
     if video:
         from wmr_mj.outputs.video import frame_times
 
-        ft = frame_times(float(sc["duration"]), VIDEO_FPS)
+        ft = frame_times(float(sc["duration"]), float(sc["video"]["fps"]))
         frame_every = max(1, round(float(ft[1] - ft[0]) / parts.plant.dt)) if len(ft) > 1 else 1
 
     def on_frame(k: int) -> None:
@@ -252,12 +253,16 @@ def _simulate(sc: dict[str, Any], parts: RunParts, *, video: bool, progress: boo
 
 
 def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = False,
-              keep: bool = True, row_dt: float | None = None) -> None:
+              keep: bool = True, row_dt: float | None = None,
+              progress: bool | None = None) -> None:
     """Write a run's files into `out` (held and cleared by the caller) as `wmr-mj run` does:
     scenario.toml, timeseries.npz (rows at about output.timeseries_hz), run.rrd (`rerun`),
     video.mp4 (`video`, from the outcome's frames and plant), metrics.json last. `row_dt`: the
     spacing of the outcome's rows (s), the control step unless given (a run read back from its
-    files). Without `keep` the outcome's full-rate arrays are let go once written."""
+    files). Without `keep` the outcome's full-rate arrays are let go once written. `progress`:
+    the video's progress bar (default: on a terminal). The result's timing gains `total_wall_s`
+    and `total_realtime_factor`: the loop and the writing of every file, video included."""
+    t_write = time.perf_counter()
     result, ts, parts = outcome.result, outcome.timeseries, outcome.parts
     sc = result["scenario"]
     files = {SCENARIO: atomic_write_text(out / SCENARIO, to_toml(sc))}
@@ -309,18 +314,29 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
     frames, res = outcome.frames, outcome.res
     if video and frames and parts is not None and res is not None:
         from wmr_mj.outputs.video import render_video
+        from wmr_mj.scenario import label
 
         ts = outcome.timeseries
         ks = np.array([k for k, _ in frames if k < res.steps] or [0])
         qpos = np.stack([q for k, q in frames if k < res.steps] or [frames[0][1]])
         err = np.hypot(*(parts.ref[ks, :2] - ts["p"][ks]).T)
+        v = sc["video"]
         result["video"] = render_video(
             out / VIDEO, parts.plant.model, ks * parts.plant.dt, qpos,
-            parts.ref[:, :2], ts["p"][ks], err, fps=VIDEO_FPS, **_video_laser(outcome))
+            whole_path(parts.reference), ts["p"][ks], err, fps=float(v["fps"]),
+            camera=v["camera"],
+            width=int(v["width"]), height=int(v["height"]),
+            progress=Progress(f"{label(sc)} video", progress, unit="frames"),
+            **_video_laser(outcome))
         try:
             files[VIDEO] = file_digest(out / VIDEO)
         except OSError as e:
             raise OutputError.from_os(out / VIDEO, e, action="read back") from None
+    timing = result["timing"]
+    if "total_wall_s" not in timing:  # a run read back keeps the figures of its own writing
+        timing["total_wall_s"] = timing["wall_s"] + time.perf_counter() - t_write
+        timing["total_realtime_factor"] = (timing["steps"] * float(sc["dt"])
+                                           / timing["total_wall_s"])
     # metrics.json last: it vouches for the files it lists.
     _write_metrics(out, result, files)
 
@@ -332,6 +348,13 @@ def _video_laser(outcome: Outcome) -> dict[str, Any]:
     from wmr_mj.outputs.laser_recording import video_lines
 
     return {"lines": video_lines(outcome.laser)}
+
+
+def whole_path(reference: Any, samples: int = 4001) -> np.ndarray:
+    """P's whole path (x, y), one traversal, whatever part of it the run drives: what the video
+    draws as the reference."""
+    t = np.linspace(0.0, float(reference.period), samples)
+    return np.asarray(reference.tabulate(t), dtype=float)[:, :2]
 
 
 def save_run(out: str | Path, outcome: Outcome, *, rerun: bool = True,

@@ -34,6 +34,7 @@ from wmr_mj.errors import (
     check_magnitude,
     is_number,
 )
+from wmr_mj.outputs.video_options import VIDEO_DEFAULTS, check_video
 from wmr_mj.registry import CONTROLLERS, DISTURBANCES, Entry, Registry
 from wmr_mj.sensors import SENSOR_DEFAULTS
 
@@ -69,6 +70,9 @@ def defaults() -> dict[str, Any]:
         # Rate of the rows written to timeseries.npz, Hz (0: every control step). Metrics, the
         # video and run.rrd are made from the full-rate log whatever this is.
         "output": {"timeseries_hz": 100.0},
+        # video.mp4, when asked for (`run --video`): camera chase | top | overview, frame size
+        # in pixels, frames per second of the clip (wmr_mj/outputs/video_options.py)
+        "video": dict(VIDEO_DEFAULTS),
     }
 
 
@@ -284,6 +288,7 @@ def validate(sc: dict[str, Any]) -> dict[str, Any]:
                          'keys beside name only with name = "map" (a map of its own)')
     _number(sc, "output.timeseries_hz", 0.0, lo_open=False,
             note=" (Hz of the rows written to timeseries.npz; 0 = every control step)")
+    check_video(sc["video"])
     traj = sc["trajectory"]
     if not isinstance(traj.get("name"), str):
         raise InputError("trajectory.name", traj.get("name"), "a built-in name or a .csv path")

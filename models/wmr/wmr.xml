@@ -6,6 +6,10 @@
   Frames: the chassis body frame sits at A (axle midpoint) at axle height, x forward, y left.
   Collision filter: robot geoms contype=2 conaffinity=1, world geoms contype=1 conaffinity=2,
   so the robot touches only the floor and the environment, never itself.
+  What is seen is not what collides: the collision shapes (the chassis box, the wheel and castor
+  spheres) are transparent, and the geoms of class "visual" (no contacts, no mass: each body's
+  <inertial> alone sets its mass) draw an open frame through which the drive wheels, their marks
+  and the castor show.
 -->
 <mujoco model="wmr">
   <compiler angle="radian" autolimits="true"/>
@@ -20,9 +24,12 @@
     <texture name="grid" type="2d" builtin="checker" rgb1=".82 .82 .80" rgb2=".74 .74 .72"
              width="512" height="512" mark="edge" markrgb=".6 .6 .6"/>
     <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>
-    <material name="body" rgba=".20 .45 .80 1"/>
-    <material name="tyre" rgba=".12 .12 .12 1"/>
-    <material name="castor" rgba=".6 .6 .62 1"/>
+    <!-- low specular: under the overhead light a top view would otherwise wash the colours out -->
+    <material name="body" rgba=".20 .45 .80 1" specular="0.1"/>
+    <material name="tyre" rgba=".12 .12 .12 1" specular="0.1"/>
+    <material name="castor" rgba=".85 .45 .10 1" specular="0.1"/>
+    <material name="mark" rgba="1 .85 .10 1" specular="0.1"/>
+    <material name="metal" rgba=".6 .6 .62 1" specular="0.1"/>
   </asset>
 
   <default>
@@ -46,7 +53,23 @@
       <site name="A" pos="0 0 0" size="0.02" rgba="1 .2 .2 1"/>
       <site name="P" pos="0.5 0 0" size="0.03" rgba="1 .8 0 1"/>
       <geom name="chassis" class="robot" type="box" pos="0.75 0 0" size="0.95 0.2 0.04"
-            material="body" mass="0"/>
+            rgba="0 0 0 0" mass="0"/>
+      <!-- the frame drawn inside the collision box: side rails, end bars, a deck between the
+           drive wheels and the castor, a nose at the front; sized by model.py::apply_params -->
+      <geom name="rail_right_visual" class="visual" type="box" pos="0.75 -0.175 0"
+            size="0.95 0.025 0.04" material="body"/>
+      <geom name="rail_left_visual" class="visual" type="box" pos="0.75 0.175 0"
+            size="0.95 0.025 0.04" material="body"/>
+      <geom name="rear_bar_visual" class="visual" type="box" pos="-0.175 0 0"
+            size="0.025 0.2 0.04" material="body"/>
+      <geom name="front_bar_visual" class="visual" type="box" pos="1.675 0 0"
+            size="0.025 0.2 0.04" material="body"/>
+      <geom name="deck_visual" class="visual" type="box" pos="0.77 0 0"
+            size="0.62 0.2 0.02" material="body"/>
+      <geom name="nose_visual" class="visual" type="box" pos="1.675 0 0.04"
+            size="0.025 0.1 0.005" material="mark"/>
+      <geom name="axle_visual" class="visual" type="capsule" fromto="0 -0.02 0 0 0.02 0"
+            size="0.01" material="metal"/>
 
       <body name="wheel_right" pos="0 -0.02 0">
         <joint name="wheel_right" type="hinge" axis="0 1 0"/>
@@ -54,6 +77,9 @@
         <geom name="wheel_right" class="robot" type="sphere" size="0.1" mass="0" rgba="0 0 0 0"/>
         <geom name="wheel_right_visual" class="visual" type="cylinder" size="0.1 0.008"
               euler="1.5707963267948966 0 0" material="tyre"/>
+        <!-- a spoke across the tyre, a little proud of both faces, so that rolling shows -->
+        <geom name="wheel_right_mark" class="visual" type="box" size="0.08 0.0096 0.012"
+              material="mark"/>
       </body>
       <body name="wheel_left" pos="0 0.02 0">
         <joint name="wheel_left" type="hinge" axis="0 1 0"/>
@@ -61,13 +87,16 @@
         <geom name="wheel_left" class="robot" type="sphere" size="0.1" mass="0" rgba="0 0 0 0"/>
         <geom name="wheel_left_visual" class="visual" type="cylinder" size="0.1 0.008"
               euler="1.5707963267948966 0 0" material="tyre"/>
+        <!-- a spoke across the tyre, a little proud of both faces, so that rolling shows -->
+        <geom name="wheel_left_mark" class="visual" type="box" size="0.08 0.0096 0.012"
+              material="mark"/>
       </body>
 
       <body name="castor_fork" pos="1.5 0 0">
         <joint name="castor_swivel" type="hinge" axis="0 0 1" damping="0.0001"/>
         <inertial pos="0 0 0" mass="0.1" diaginertia="1e-4 1e-4 1e-4"/>
         <geom name="castor_fork_visual" class="visual" type="capsule" fromto="0 0 0 -0.01 0 -0.05"
-              size="0.008" material="castor"/>
+              size="0.008" material="metal"/>
         <body name="castor_wheel" pos="-0.01 0 -0.05">
           <joint name="castor_roll" type="hinge" axis="0 1 0"/>
           <inertial pos="0 0 0" mass="0.1" diaginertia="6.25e-05 0.000125 6.25e-05"/>
@@ -75,6 +104,8 @@
                 rgba="0 0 0 0"/>
           <geom name="castor_wheel_visual" class="visual" type="cylinder" size="0.05 0.01"
                 euler="1.5707963267948966 0 0" material="castor"/>
+          <geom name="castor_wheel_mark" class="visual" type="box" size="0.04 0.012 0.006"
+                material="mark"/>
         </body>
       </body>
     </body>

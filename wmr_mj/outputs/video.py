@@ -24,6 +24,8 @@ Choices (measured on a 2-core CPU machine, Mesa llvmpipe through EGL):
   known before the first is drawn). "top": straight down, +x to the right and +y up; it frames
   the reference, the robot and the trail together when they fit a view 30 m high, and otherwise
   follows the robot in a view that size, clamped so that it does not leave the region they cover.
+  "overview": one fixed camera 55 degrees down from the south, far enough to hold that whole
+  region in every frame.
 - Cost at 640x480 (300 frames, no shadows): update_scene + render alone 16 ms a frame, the whole
   call without encoding 17 ms, with H.264 encoding (ultrafast) 22 ms; with shadows 52 ms alone.
 
@@ -36,7 +38,6 @@ from __future__ import annotations
 
 import copy
 import math
-import numbers
 import os
 import time
 from collections.abc import Callable, Iterable
@@ -52,10 +53,16 @@ import numpy as np  # noqa: E402
 
 from wmr_mj.errors import InputError  # noqa: E402
 from wmr_mj.outputs.files import atomic_path, external_writer  # noqa: E402
+from wmr_mj.outputs.video_options import (  # noqa: E402
+    CAMERAS,  # noqa: F401
+    MAX_SIZE,  # noqa: F401 (the bounds, for callers of this module)
+    MIN_SIZE,  # noqa: F401
+    check_camera,
+    check_fps,
+    check_size,
+    is_real,
+)
 
-CAMERAS = ("chase", "top")
-MAX_SIZE = 4096
-MIN_SIZE = 16
 # Length of a watchable clip: a run of any duration is compressed to about this (frame_times).
 TARGET_CLIP_S = 30.0
 
@@ -71,6 +78,7 @@ _CHASE_DISTANCE = 6.0
 # Zero-phase smoothing of the chase camera's azimuth, in video seconds: long enough to hide the
 # heading's wobble under the controller, short enough to stay behind the robot in a turn.
 _CHASE_SMOOTH_S = 0.4
+_OVERVIEW_ELEVATION = -55.0
 _TOP_MARGIN = 1.5  # m around the path, robot and trail in the top view
 _TOP_MIN_HALF = 3.0  # m: smallest half-height of the top view
 _TOP_MAX_HALF = 15.0  # m: beyond this the top view follows the robot instead of showing it all
@@ -104,7 +112,8 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
                  width: int = 640, height: int = 480, fps: float = 30.0, camera: str = "chase",
                  shadows: bool = False, time_compression: float | None = None,
                  lines: Callable[[float], Iterable[tuple[np.ndarray, float, np.ndarray]]]
-                 | None = None) -> dict[str, Any]:
+                 | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Render one frame per row of `qpos` and write them as an H.264 mp4 at `fps`.
 
     `lines(t)`, where given, names more polylines (xy (n, 2), z, rgba) to draw in the frame of
@@ -112,7 +121,9 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
 
     times (k,) are the simulated times of the rows, qpos (k, nq) the configurations, ref_xy (n, 2)
     the reference path of P, p_xy (k, 2) the position of P and err_pos (k,) the position error at
-    each frame. `camera` is "chase" (behind the robot, smoothed) or "top" (straight down).
+    each frame. `camera` is "chase" (behind the robot, smoothed), "top" (straight down) or
+    "overview" (one fixed oblique view of the whole path). `progress(i, k)` is called after each
+    frame.
     `time_compression` is only reported (and shown as "x c" in the corner); by default it is read
     off the spacing of `times`.
 
@@ -125,8 +136,7 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
     width = _check_size("video.width", width)
     height = _check_size("video.height", height)
     _check_fps(fps)
-    if camera not in CAMERAS:
-        raise InputError("video.camera", camera, f"one of {list(CAMERAS)}")
+    camera = check_camera(camera)
     times, qpos, ref_xy, p_xy, err_pos = _check_arrays(model, times, qpos, ref_xy, p_xy, err_pos)
     k = len(times)
     if time_compression is None:
@@ -148,7 +158,7 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
     cams = _cameras(m, camera, centres, headings, ref_xy, p_xy, width / height, fps)
     if cams.far > m.vis.map.zfar * m.stat.extent:
         m.vis.map.zfar = 1.2 * cams.far / m.stat.extent
-    line_px = float(max(1, round(height / 240)))
+    line_px = float(max(2, round(height / 180)))
     ref_pts = _simplify(ref_xy, _MAX_SEGMENTS)
     trail = _Trail(p_xy, _MAX_SEGMENTS)
     overlay = _TextOverlay(scale=max(1, height // 240))
@@ -183,6 +193,8 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
                 render_s += time.perf_counter() - t0
                 overlay.draw(frame, _status_text(times[i], err_pos[i]), speed)
                 writer.add_image(frame)
+                if progress is not None:
+                    progress(i + 1, k)
             t_loop = time.perf_counter() - t_loop
     finally:
         renderer.close()
@@ -197,23 +209,9 @@ def render_video(path: str | os.PathLike[str], model: mujoco.MjModel, times: np.
 # --- input checks ---------------------------------------------------------------------------
 
 
-def _check_size(field: str, value: Any) -> int:
-    ok = (isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
-          and MIN_SIZE <= value <= MAX_SIZE and value % 2 == 0)
-    if not ok:
-        raise InputError(field, value,
-                         f"an even integer in [{MIN_SIZE}, {MAX_SIZE}] (H.264 yuv420p)")
-    return int(value)
-
-
-def _is_real(x: Any) -> bool:
-    # bool is an int, but `fps = true` is a mistake, not 1 frame per second
-    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
-
-
-def _check_fps(fps: Any) -> None:
-    if not (_is_real(fps) and math.isfinite(fps) and 0 < fps <= 240):
-        raise InputError("video.fps", fps, "a number in (0, 240]")
+_check_size = check_size
+_check_fps = check_fps
+_is_real = is_real
 
 
 def _compression(duration: float, c: float | None) -> float:
@@ -333,7 +331,40 @@ def _cameras(m: mujoco.MjModel, camera: str, centres: np.ndarray, headings: np.n
         # azimuth = heading puts it behind the robot.
         az = np.degrees(_zero_phase_smooth(headings, _CHASE_SMOOTH_S * fps))
         return _CameraTrack(centres, az, _CHASE_ELEVATION, _CHASE_DISTANCE)
+    if camera == "overview":
+        return _overview_camera(m, centres, ref_xy, p_xy, aspect)
     return _top_camera(m, centres, ref_xy, p_xy, aspect)
+
+
+def _region(centres: np.ndarray, ref_xy: np.ndarray, p_xy: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of the region the path, the robot and the trail cover, with a margin."""
+    pts = [centres[:, :2], p_xy[np.isfinite(p_xy).all(axis=1)]]
+    if len(ref_xy):
+        pts.append(ref_xy[np.isfinite(ref_xy).all(axis=1)])
+    allp = np.concatenate(pts)
+    return allp.min(axis=0) - _TOP_MARGIN, allp.max(axis=0) + _TOP_MARGIN
+
+
+def _overview_camera(m: mujoco.MjModel, centres: np.ndarray, ref_xy: np.ndarray,
+                     p_xy: np.ndarray, aspect: float) -> _CameraTrack:
+    """One fixed view of the whole region from the south (-y), _OVERVIEW_ELEVATION down: the
+    robot is small on a large path, but every part of the path is in view all along."""
+    lo, hi = _region(centres, ref_xy, p_xy)
+    mid = (lo + hi) / 2
+    half_x, half_y = (hi - lo) / 2
+    el = math.radians(-_OVERVIEW_ELEVATION)
+    tan_v = math.tan(math.radians(float(m.vis.global_.fovy)) / 2)
+    # The ground's depth is foreshortened by sin(el) on screen; its near edge comes closer by
+    # half_y cos(el), where it looks larger: framed at that nearer distance.
+    d_h = half_x / (aspect * tan_v)
+    d_v = half_y * math.sin(el) / tan_v
+    distance = max(d_h, d_v) + half_y * math.cos(el)
+    k = len(centres)
+    lookat = np.tile([mid[0], mid[1], 0.0], (k, 1))
+    track = _CameraTrack(lookat, np.full(k, 90.0), _OVERVIEW_ELEVATION, distance)
+    track.far = distance + float(np.hypot(half_x, half_y)) + 5.0
+    return track
 
 
 def _zero_phase_smooth(x: np.ndarray, frames: float) -> np.ndarray:
@@ -362,11 +393,7 @@ def _top_camera(m: mujoco.MjModel, centres: np.ndarray, ref_xy: np.ndarray, p_xy
     """Straight down, framing the path, the robot and the trail together when they fit within
     _TOP_MAX_HALF; otherwise following the robot, clamped so that the view does not drift off
     the region they cover."""
-    pts = [centres[:, :2], p_xy[np.isfinite(p_xy).all(axis=1)]]
-    if len(ref_xy):
-        pts.append(ref_xy[np.isfinite(ref_xy).all(axis=1)])
-    allp = np.concatenate(pts)
-    lo, hi = allp.min(axis=0) - _TOP_MARGIN, allp.max(axis=0) + _TOP_MARGIN
+    lo, hi = _region(centres, ref_xy, p_xy)
     need = max((hi[1] - lo[1]) / 2, (hi[0] - lo[0]) / 2 / aspect)
     half_h = float(np.clip(need, _TOP_MIN_HALF, _TOP_MAX_HALF))
     half = np.array([half_h * aspect, half_h])
@@ -468,6 +495,7 @@ def _add_polyline(scene: mujoco.MjvScene, geoms: tuple, xy: np.ndarray, z: float
     for j in range(n):
         g = geoms[start + j]
         mujoco.mjv_initGeom(g, line, _ZERO3, _ZERO3, _EYE, rgba)
+        g.emission = 1.0  # lit like a surface, a line is drawn near black whatever its colour
         a[:2] = xy[j]
         b[:2] = xy[j + 1]
         mujoco.mjv_connector(g, line, width_px, a, b)
