@@ -527,7 +527,7 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
     stream = rr.binary_stream(rec)
     try:
         if runs:
-            rr.send_blueprint(build_blueprint(metas, logs, obstacles), make_active=False,
+            rr.send_blueprint(build_blueprint(metas, logs, obstacles), make_active=True,
                               make_default=True, recording=rec)
         rec.send_recording_name(recording_name or Path(path).stem)
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, strict=True)
