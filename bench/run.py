@@ -1,4 +1,4 @@
-"""Issue 6's performance figures, measured on this machine in one run.
+"""The performance figures of the README, measured on this machine in one run.
 
     .venv/bin/python bench/run.py            # about 2 minutes; writes bench/results.json
     .venv/bin/python bench/run.py --quick    # about 30 s: a smoke run of the same figures

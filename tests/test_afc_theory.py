@@ -165,8 +165,9 @@ def test_the_model_in_is_the_reduced_inertia_matrix():
 
 
 def test_model_in_with_prediction_tracks_where_the_sampled_loop_cannot():
-    # The readings over 20 s of the paper's circle: metres for the sampled loop with the
-    # model IN, millimetres with the one-step prediction, nothing measurable algebraically.
+    # The readings of docs/paper-mapping.md over 20 s of the paper's circle: metres for the
+    # sampled loop with the model IN, millimetres with the one-step prediction, nothing
+    # measurable algebraically.
     rms = {}
     for name, over in {"sampled": {}, "linear": {"controller.afc_predict": "linear"},
                        "algebraic": {"controller.afc_loop": "algebraic",

@@ -38,7 +38,37 @@ DEFAULT_OUT = Path("recordings")
 prepare_environment()
 
 
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Each option's default after its help, unless the help already names it or there is none
+    to name; the epilog's examples kept as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default in (None, False, [], argparse.SUPPRESS)
+                or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+# One example per command, shown under its --help.
+EXAMPLES = {
+    "run": "wmr-mj run --trajectory leaf --controller pd-afc --disturbance none --duration 20 "
+           "--video --set video.camera=overview",
+    "validate": "wmr-mj validate --profile spin",
+    "paper": "wmr-mj paper --quick --trajectories circle --plants analytic",
+    "sweep": "wmr-mj sweep --param controller.name=pd,afc,pd-afc --param "
+             "disturbance.amplitude=1:1e4:log:5",
+    "plan": "wmr-mj plan roundabout --entry south --exit north",
+    "replay": "wmr-mj replay --web recordings/run-circle-pd-afc-paper-mujoco/run.rrd",
+}
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:  # one line, exit 2, no usage dump
         self.exit(2, f"wmr-mj: {message} (see `wmr-mj {self.prog.split()[-1]} --help`)\n"
                   if " " in self.prog else f"wmr-mj: {message} (see `wmr-mj --help`)\n")
@@ -114,7 +144,12 @@ def _point(name: str):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="wmr-mj", description=__doc__.split("\n")[0])
+    from wmr_mj._version import __version__
+
+    p = _Parser(prog="wmr-mj", description=__doc__.split("\n")[0],
+                epilog="Every command, flag, file and key: docs/interface.md. Examples:\n  "
+                + "\n  ".join(EXAMPLES.values()))
+    p.add_argument("--version", action="version", version=f"wmr-mj {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
@@ -199,6 +234,9 @@ def _parser() -> argparse.ArgumentParser:
                     "display needed); Ctrl-C stops it")
     rp.add_argument("--port", type=_port, default=None,
                     help="the web viewer's port with --web (0: any free port; default 9090)")
+    for name, parser in sub.choices.items():
+        if name in EXAMPLES:
+            parser.epilog = f"example:\n  {EXAMPLES[name]}"
     return p
 
 

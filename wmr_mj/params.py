@@ -54,7 +54,7 @@ class RobotParams:
     @property
     def Im(self) -> float:
         """One drive wheel's inertia about a diameter: Iw / 2 (perpendicular-axis theorem for a
-        planar wheel), the term the notes call Im."""
+        planar wheel), written Im in models/wmr/README.md."""
         return 0.5 * self.Iw
 
     @property

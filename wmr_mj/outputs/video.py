@@ -5,7 +5,7 @@ snapshot into an MjData, runs forward kinematics, renders it with `mujoco.Render
 reference path and the trail of P into the scene, burns a time / error line into the pixels and
 pipes the frames to ffmpeg through mediapy.
 
-Choices (measured on a 2-core CPU machine, Mesa llvmpipe through EGL):
+Choices (for a CPU machine, Mesa llvmpipe through EGL):
 
 - Sizes: the model's offscreen buffer (visual/global offwidth x offheight, 1280x720 in wmr.xml)
   is enlarged when a bigger frame is asked for, on a private copy of the model: the caller's model
@@ -15,10 +15,11 @@ Choices (measured on a 2-core CPU machine, Mesa llvmpipe through EGL):
 - Shadows are off by default: wmr.xml has shadowsize = 0 and a light with castshadow = false, so
   `shadows=True` gives the copy a 2048 shadow map and lets its lights cast; it costs several times
   the unshadowed frame on llvmpipe.
-- The drawn lines are mjGEOM_LINE connectors (width in pixels), the cheapest geom to draw (600
-  capsules cost 7x the robot's frame, 600 lines 1.5x): each geom is a separate draw call, so the
+- The drawn lines are mjGEOM_LINE connectors (width in pixels, emissive so that their colour
+  shows), the cheapest geom to draw (capsules cost several times more): each geom is a separate
+  draw call, so the
   polylines are simplified (Ramer-Douglas-Peucker, 5 mm) before being capped at _MAX_SEGMENTS.
-- The text is a 5x7 bitmap font in numpy: about 0.1 ms a frame.
+- The text is a 5x7 bitmap font in numpy: a negligible part of a frame's cost.
 - Cameras. "chase": a free camera aimed at the centre of the chassis box, 6 m away, 35 degrees
   down, its azimuth the robot's heading smoothed forwards and backwards (no lag: every frame is
   known before the first is drawn). "top": straight down, +x to the right and +y up; it frames
@@ -26,8 +27,8 @@ Choices (measured on a 2-core CPU machine, Mesa llvmpipe through EGL):
   follows the robot in a view that size, clamped so that it does not leave the region they cover.
   "overview": one fixed camera 55 degrees down from the south, far enough to hold that whole
   region in every frame.
-- Cost at 640x480 (300 frames, no shadows): update_scene + render alone 16 ms a frame, the whole
-  call without encoding 17 ms, with H.264 encoding (ultrafast) 22 ms; with shadows 52 ms alone.
+- Cost: bench/run.py measures the whole call against mujoco.Renderer alone (bench/results.json,
+  "video"); the test suite checks the same ratio (tests/test_video.py).
 
 MUJOCO_GL must be chosen before mujoco is first imported; this module settles it as the command
 line does (wmr_mj.gl: egl when there is no display), which only takes effect if it is imported
@@ -83,9 +84,9 @@ _TOP_MARGIN = 1.5  # m around the path, robot and trail in the top view
 _TOP_MIN_HALF = 3.0  # m: smallest half-height of the top view
 _TOP_MAX_HALF = 15.0  # m: beyond this the top view follows the robot instead of showing it all
 _SHADOW_MAP = 2048
-# x264's fastest preset: on a CPU shared with llvmpipe, "veryfast" costs a frame about 10 ms more
-# (1.75x the render alone instead of 1.4x) for files a third the size (0.5 MB instead of 1.5 MB
-# per 10 s at 640x480). A clip is written once and watched a few times: time wins.
+# x264's fastest preset: on a CPU shared with llvmpipe, "veryfast" costs each frame a good part
+# of a render more for files about a third the size. A clip is written once and watched a few
+# times: time wins (bench/results.json, "video", holds the cost of the preset chosen).
 _PRESET = "ultrafast"
 
 
