@@ -63,3 +63,18 @@ def test_bad_video_keys_are_refused_before_the_run(tmp_path, capsys, setting, fi
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"wmr-mj: {field}: got"), err
     assert not out.exists()
+
+
+def test_rendering_reports_progress_per_frame(tmp_path, capsys):
+    from wmr_mj.runner import Progress
+
+    seen = []
+    clip = synthetic_clip(5)
+    render_video(tmp_path / "p.mp4", build_model(robot_params()), **clip, width=64, height=48,
+                 progress=lambda i, k: seen.append((i, k)))
+    assert seen == [(i, 5) for i in range(1, 6)]
+    bar = Progress("run video", enabled=True, unit="frames")
+    for i in range(1, 6):
+        bar(i, 5)
+    err = capsys.readouterr().err
+    assert err.endswith("run video: 100% (5/5 frames)\n") and "\r" in err

@@ -436,7 +436,8 @@ def _bounds(logs: Sequence[Mapping[str, np.ndarray]],
     if box is None:
         return 0.0, 0.0, 2.0
     x0, x1, y0, y1 = box
-    return (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0, 1.0)
+    # Never narrower than about two robot lengths: a short run's path would frame the robot out.
+    return (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0, 4.0)
 
 
 def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[str, np.ndarray]],
@@ -480,7 +481,8 @@ def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[s
                 name=f"{traj} / {dist}: {title}",
                 origin="plots",
                 contents=[f"+ {plots_path(metas[i])}/{series}" for i in members],
-                plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True),
+                # Top left: errors start at zero there, and grow or settle to the right.
+                plot_legend=rrb.PlotLegend(rrb.Corner2D.LeftTop, visible=True),
             )
             for series, title in (("err_x", "x error (m)"), ("err_y", "y error (m)"),
                                   ("err_pos", "position error (m)"))
