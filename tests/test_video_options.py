@@ -44,7 +44,10 @@ def test_video_keys_reach_the_clip_and_the_line_counts_rendering(tmp_path, capsy
     t = m["timing"]
     assert t["total_wall_s"] > t["wall_s"] > 0
     assert t["total_realtime_factor"] == pytest.approx(1.0 / t["total_wall_s"])
-    assert f"{t['total_realtime_factor']:.1f}x real time (the loop alone" in line
+    total, loop = f"{t['total_realtime_factor']:.1f}", f"{t['realtime_factor']:.1f}"
+    assert f"{total}x real time" in line
+    # the loop's own figure beside it wherever the two differ as printed
+    assert (f"(the loop alone {loop}x)" in line) == (total != loop)
     assert 'camera = "top"' in (out / "scenario.toml").read_text()
 
 
