@@ -38,7 +38,37 @@ DEFAULT_OUT = Path("recordings")
 prepare_environment()
 
 
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Each option's default after its help, unless the help already names it or there is none
+    to name; the epilog's examples kept as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default in (None, False, [], argparse.SUPPRESS)
+                or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+# One example per command, shown under its --help.
+EXAMPLES = {
+    "run": "wmr-mj run --trajectory leaf --controller pd-afc --disturbance none --duration 20 "
+           "--video --set video.camera=overview",
+    "validate": "wmr-mj validate --profile spin",
+    "paper": "wmr-mj paper --quick --trajectories circle --plants analytic",
+    "sweep": "wmr-mj sweep --param controller.name=pd,afc,pd-afc --param "
+             "disturbance.amplitude=1:1e4:log:5",
+    "plan": "wmr-mj plan roundabout --entry south --exit north",
+    "replay": "wmr-mj replay --web recordings/run-circle-pd-afc-paper-mujoco/run.rrd",
+}
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:  # one line, exit 2, no usage dump
         self.exit(2, f"wmr-mj: {message} (see `wmr-mj {self.prog.split()[-1]} --help`)\n"
                   if " " in self.prog else f"wmr-mj: {message} (see `wmr-mj --help`)\n")
@@ -88,6 +118,17 @@ def _non_negative_float(name: str):
     return parse
 
 
+def _port(text: str) -> int:
+    allowed = f"--port: got {text!r}; allowed: an integer from 0 (any free port) to 65535"
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(allowed) from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(allowed)
+    return v
+
+
 def _point(name: str):
     def parse(text: str) -> tuple[float, float]:
         allowed = f"{name}: got {text!r}; allowed: X,Y (two numbers within ±{MAX_MAGNITUDE:g} m)"
@@ -103,7 +144,12 @@ def _point(name: str):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="wmr-mj", description=__doc__.split("\n")[0])
+    from wmr_mj._version import __version__
+
+    p = _Parser(prog="wmr-mj", description=__doc__.split("\n")[0],
+                epilog="Every command, flag, file and key: docs/interface.md. Examples:\n  "
+                + "\n  ".join(EXAMPLES.values()))
+    p.add_argument("--version", action="version", version=f"wmr-mj {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
@@ -183,6 +229,14 @@ def _parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="open a .rrd recording in the rerun viewer")
     rp.add_argument("file")
+    rp.add_argument("--web", action="store_true",
+                    help="serve rerun's web viewer on 127.0.0.1 and print its address (no "
+                    "display needed); Ctrl-C stops it")
+    rp.add_argument("--port", type=_port, default=None,
+                    help="the web viewer's port with --web (0: any free port; default 9090)")
+    for name, parser in sub.choices.items():
+        if name in EXAMPLES:
+            parser.epilog = f"example:\n  {EXAMPLES[name]}"
     return p
 
 
@@ -272,10 +326,20 @@ def result_line(name: str, res: dict[str, Any], out: Path) -> str:
         m = res["metrics"]
         return (f"{name}: ok; rms_pos={m['rms_pos']:.4g} m, max_pos={m['max_pos']:.4g} m, "
                 f"effort_rms={m['effort_rms']:.4g} N m; "
-                f"{res['timing']['realtime_factor']:.1f}x real time -> {out}")
+                f"{_speed(res['timing'])} -> {out}")
     dt = float(res["scenario"]["dt"])
     t = res["diverged_at"] if status == "diverged" else res["timing"]["steps"] * dt
     return f"{name}: {status} at t={time_text(t, dt)} s ({res['reason']}) -> {out}"
+
+
+def _speed(timing: dict[str, Any]) -> str:
+    """The run's speed over its whole wall time (the loop and every file written, a video
+    included), and the loop's alone where the two differ."""
+    loop = timing["realtime_factor"]
+    total = timing.get("total_realtime_factor")
+    if total is None or f"{total:.1f}" == f"{loop:.1f}":
+        return f"{loop:.1f}x real time"
+    return f"{total:.1f}x real time (the loop alone {loop:.1f}x)"
 
 
 def _cmd_validate(a: argparse.Namespace) -> int:
@@ -496,10 +560,21 @@ def _cmd_replay(a: argparse.Namespace) -> int:
     if magic not in RRD_MAGIC:
         raise InputError("FILE", a.file, "a rerun recording (its first bytes are RRF2, or "
                          f"RRF0/RRF1 for older ones; this file starts with {magic!r})")
-    import subprocess
+    from wmr_mj import replay
 
-    exe = Path(sys.executable).with_name("rerun")
-    return subprocess.call([str(exe) if exe.exists() else "rerun", str(path)])
+    if a.port is not None and not a.web:
+        raise InputError("--port", a.port, "only with --web")
+    try:
+        if not a.web:
+            replay.require_display(a.file)
+            return replay.open_native(path)
+        port = replay.DEFAULT_PORT if a.port is None else a.port
+        return replay.serve_web(path, port, lambda url: print(
+            f"wmr-mj replay: {path} in rerun's web viewer at {url} (Ctrl-C stops it)",
+            flush=True))
+    except replay.ViewerError as e:
+        print(f"wmr-mj: replay: {e}", file=sys.stderr)
+        return 1
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
