@@ -132,9 +132,13 @@ def test_save_and_load_round_trip(tmp_path):
     assert (back.status, back.diverged_at, back.reason) == (run.status, None, None)
     assert back.metrics == run.metrics and back.scenario == run.scenario
     assert back.dt == pytest.approx(0.004) and back.path == folder
+    assert back.rate_hz == pytest.approx(250.0) and not back.full_rate
+    assert run.rate_hz == 1000.0 and run.full_rate
     assert tuple(back.timeseries) == TIMESERIES_KEYS
     for k, v in run.timeseries.items():
-        np.testing.assert_array_equal(back.timeseries[k], v[::4])
+        # decimated rows: float32 but t
+        want = v[::4] if k == "t" else v[::4].astype(np.float32)
+        np.testing.assert_array_equal(back.timeseries[k], want)
     doc = json.loads((folder / "metrics.json").read_text())
     assert doc["timeseries"] == {"hz": 250.0, "dt": 0.004, "stride": 4, "rows": 500}
     # A loaded run saves again as it is (its rows are already at the file's rate).
@@ -153,8 +157,9 @@ def test_simulate_out_writes_what_run_writes(tmp_path):
         "metrics.json", "run.rrd", "scenario.toml", "timeseries.npz"]
     assert run.path == tmp_path / "r" and run.dt == 0.001
     back = wmr_mj.load(tmp_path / "r")
-    assert back.dt == pytest.approx(0.01)
-    np.testing.assert_array_equal(back.timeseries["p"], run.timeseries["p"][::10])
+    assert back.dt == pytest.approx(0.04) and back.rate_hz == pytest.approx(25.0)
+    np.testing.assert_array_equal(back.timeseries["p"],
+                                  run.timeseries["p"][::40].astype(np.float32))
 
 
 def test_load_refuses_a_folder_without_a_run(tmp_path):

@@ -36,12 +36,13 @@ def test_run_writes_the_contract_files(tmp_path):
     ts = np.load(out / "timeseries.npz")
     assert {"t", "ref", "p", "pose", "wheel_speed", "torque", "disturbance", "estimate",
             "inertia"} <= set(ts.files)
-    # output.timeseries_hz = 100 by default: every 10th of the 1000 control steps
-    assert ts["p"].shape == (100, 2)
-    assert float(ts["dt"]) == pytest.approx(0.01) and int(ts["stride"]) == 10
-    np.testing.assert_allclose(ts["t"], np.arange(100) * 0.01, atol=1e-9)
-    assert m["timeseries"] == {"hz": pytest.approx(100.0), "dt": pytest.approx(0.01),
-                               "stride": 10, "rows": 100}
+    # output.timeseries_hz = 25 by default: every 40th of the 1000 control steps, float32 but t
+    assert ts["p"].shape == (25, 2) and ts["p"].dtype == np.float32
+    assert ts["t"].dtype == np.float64
+    assert float(ts["dt"]) == pytest.approx(0.04) and int(ts["stride"]) == 40
+    np.testing.assert_allclose(ts["t"], np.arange(25) * 0.04, atol=1e-9)
+    assert m["timeseries"] == {"hz": pytest.approx(25.0), "dt": pytest.approx(0.04),
+                               "stride": 40, "rows": 25}
 
 
 def test_timeseries_rate_decimates_the_file_not_the_metrics(tmp_path):
@@ -52,9 +53,13 @@ def test_timeseries_rate_decimates_the_file_not_the_metrics(tmp_path):
     zf, zd = np.load(full / "timeseries.npz"), np.load(dec / "timeseries.npz")
     assert len(zf["t"]) == 1000 and int(zf["stride"]) == 1 and float(zf["dt"]) == 0.001
     assert len(zd["t"]) == 50 and int(zd["stride"]) == 20
+    assert zf["p"].dtype == np.float64  # every step: the log itself
     for k in ("t", "ref", "p", "pose", "wheel_speed", "torque", "disturbance", "estimate",
               "inertia"):
-        np.testing.assert_array_equal(zd[k], zf[k][::20], err_msg=k)  # rows 0, 20, 40, ...
+        # rows 0, 20, 40, ..., rounded to float32 (t stays float64)
+        want = zf[k][::20] if k == "t" else zf[k][::20].astype(np.float32)
+        np.testing.assert_array_equal(zd[k], want, err_msg=k)
+        assert zd[k].dtype == want.dtype, k
     mf = json.loads((full / "metrics.json").read_text())
     md = json.loads((dec / "metrics.json").read_text())
     assert mf["metrics"] == md["metrics"]  # computed from the full-rate log either way

@@ -227,8 +227,11 @@ def test_full_length_run_records_fast(tmp_path: Path) -> None:
     path = tmp_path / "run.rrd"
     record_runs(path, [run])  # warm-up: first use of the bindings and their threads
     best = min(_timed(record_runs, path, [run]) for _ in range(3))
+    # run.rrd's rates: the robot's pose at 50 Hz, the series at 5 Hz
     t, _ = read_series(path, "plots/circle/paper/mujoco/pd-afc/err_pos")
-    assert len(t) == 18001
+    assert len(t) == 1801
+    assert _count_rows(path, "/world/circle/mujoco/pd-afc/paper/robot",
+                       "Transform3D:translation") == 18001
     # The target is 0.25 s; the bound is loose so that a loaded CI machine does not flake, and
     # still catches row-by-row logging (tens of seconds).
     assert best < 1.5, f"record_runs took {best:.3f} s"

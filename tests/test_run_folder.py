@@ -339,7 +339,7 @@ def _on_full_disk(tmp_path: Path, size: str, *args: str) -> tuple[subprocess.Com
 
 
 @needs_tmpfs
-@pytest.mark.parametrize("duration,fails", [("20", "timeseries.npz"), ("2", "run.rrd")])
+@pytest.mark.parametrize("duration,fails", [("60", "timeseries.npz"), ("30", "run.rrd")])
 def test_a_full_disk_is_one_line_and_leaves_no_partial_claim(tmp_path, duration, fails):
     mnt = tmp_path / "mnt"
     r, wall, files = _on_full_disk(tmp_path, "200k", "run", "--plant", "analytic", "--duration",

@@ -9,10 +9,13 @@ from wmr_mj.cli import main
 from wmr_mj.outputs.recording import entity_paths, read_series
 
 
-@pytest.mark.parametrize("hz,stride", [(None, 10), ("0", 1), ("25", 40)])
+@pytest.mark.parametrize("hz,stride", [(None, 40), ("0", 1), ("10", 100)])
 def test_run_rrd_holds_the_runs_series(tmp_path, hz, stride):
-    """The recording's rows are the full-rate log's rows 0, 20, 40, ... whatever the npz rate:
-    made from the npz's rows when they include them (100 Hz, full rate), else from the log."""
+    """The recording's rows are the full-rate log's, float64, whatever the npz's rate and
+    precision: its series rows 0, 200, 400, ... (5 Hz), the robot's pose rows 0, 20, 40, ...
+    (50 Hz)."""
+    from rerun.chunk import RrdReader
+
     out = tmp_path / "r"
     extra = [] if hz is None else ["--set", f"output.timeseries_hz={hz}"]
     assert main(["run", "--plant", "analytic", "--duration", "2", "--set",
@@ -20,6 +23,8 @@ def test_run_rrd_holds_the_runs_series(tmp_path, hz, stride):
     rrd = out / "run.rrd"
     ts = np.load(out / "timeseries.npz")
     assert int(ts["stride"]) == stride and len(ts["t"]) == 2000 // stride
+    assert ts["p"].dtype == (np.float64 if stride == 1 else np.float32)
+    assert ts["t"].dtype == np.float64
     entities = entity_paths(rrd)
     base = "plots/circle/paper/analytic/pd-afc"
     for e in ("err_x", "err_y", "err_pos", "torque/right", "disturbance/left", "estimate/right",
@@ -27,14 +32,19 @@ def test_run_rrd_holds_the_runs_series(tmp_path, hz, stride):
         assert f"{base}/{e}" in entities, e
     assert any(p.startswith("world/circle/analytic/pd-afc/paper/path_p") for p in entities)
     t, err_x = read_series(rrd, f"{base}/err_x")
-    # 2 s at 1 ms decimated to 50 Hz: every 20th of 2000 samples.
-    assert len(t) == 100
-    np.testing.assert_allclose(t, np.arange(0, 2000, 20) * 1e-3, atol=1e-9)
-    if 20 % stride == 0:  # the npz holds the recorded rows: they agree
-        idx = np.arange(0, 2000 // stride, 20 // stride)
-        expected = ts["ref"][idx, 0] - ts["p"][idx, 0]
-        np.testing.assert_allclose(err_x, expected, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(t, ts["t"][idx], atol=1e-9)
+    np.testing.assert_allclose(t, np.arange(0, 2000, 200) * 1e-3, atol=1e-9)
+    robot = "/world/circle/analytic/pd-afc/paper/robot"
+    rows = sum(c.num_rows for c in RrdReader(str(rrd)).stream().filter(
+        content=robot, components="Transform3D:translation", is_static=False))
+    assert rows == 100  # 2 s at 50 Hz
+    idx = np.arange(0, 2000 // stride, 200 // stride)
+    expected = ts["ref"][idx, 0].astype(float) - ts["p"][idx, 0]
+    if stride == 1:  # the file is the log: the same bits
+        np.testing.assert_array_equal(err_x, expected)
+    else:  # float32 rows: each position within 2**-24 of itself
+        bound = 2.0 ** -24 * (np.abs(ts["ref"][idx, 0]) + np.abs(ts["p"][idx, 0]))
+        assert (np.abs(err_x - expected) <= bound).all()
+        assert not np.array_equal(err_x, expected)  # the recording has the float64 values
 
 
 def test_run_video_writes_an_mp4_of_the_configured_size_and_count(tmp_path):

@@ -7,7 +7,7 @@ from wmr_mj.scenario import defaults, resolve
 
 
 def test_timeseries_rate_default_toml_and_override(tmp_path):
-    assert defaults()["output"] == {"timeseries_hz": 100.0}
+    assert defaults()["output"] == {"timeseries_hz": 25.0}
     cfg = tmp_path / "s.toml"
     cfg.write_text("[output]\ntimeseries_hz = 20.0\n")
     assert resolve(cfg)["output"]["timeseries_hz"] == 20.0
@@ -18,7 +18,7 @@ def test_a_scenario_file_without_the_output_table_gets_the_default(tmp_path):
     # scenario.toml files written before the key existed still resolve.
     cfg = tmp_path / "old.toml"
     cfg.write_text('plant = "analytic"\nduration = 2.0\n')
-    assert resolve(cfg)["output"]["timeseries_hz"] == 100.0
+    assert resolve(cfg)["output"]["timeseries_hz"] == 25.0
 
 
 @pytest.mark.parametrize("value", [-1, -0.5, "fast", True, float("nan"), float("inf"), [100]])

@@ -11,6 +11,7 @@ first call that needs them.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,10 +36,11 @@ class Run:
     diverged_at: the time (s) at which the run was found diverged, else None.
     reason: why it diverged (or was interrupted), else None.
     metrics: metrics.json's `metrics` (the contract's keys and more; NaN as None).
-    timeseries: numpy arrays, one row per control step for a run just simulated, one row per
-        written row (timeseries.npz: about `output.timeseries_hz`) for a run loaded from its
-        folder; `dt` is their spacing. Keys: TIMESERIES_KEYS (docs/api.md). Rows after a
-        divergence are NaN.
+    timeseries: numpy arrays, one row per control step in float64 for a run just simulated;
+        for a run loaded from its folder, what timeseries.npz holds: its rows (about
+        `output.timeseries_hz`, 50 Hz by default), float32 but `t` when decimated, float64 at
+        the full rate. `dt` is their spacing, `rate_hz` their rate. Keys: TIMESERIES_KEYS
+        (docs/api.md). Rows after a divergence are NaN.
     scenario: the resolved scenario (as scenario.toml holds it).
     dt: seconds between two rows of `timeseries`.
     document: the whole of metrics.json (also `reference`, `timing`, `provenance`).
@@ -54,6 +56,17 @@ class Run:
     dt: float
     document: dict[str, Any] = field(default_factory=dict, repr=False)
     path: Path | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        """Rows of `timeseries` per second (1 / dt): the control rate after `simulate`, the
+        file's rate after `load`."""
+        return 1.0 / self.dt if self.dt > 0 else float("nan")
+
+    @property
+    def full_rate(self) -> bool:
+        """Whether `timeseries` holds every control step (the scenario's `dt` apart)."""
+        return math.isclose(self.dt, float(self.scenario.get("dt", 0.0)), rel_tol=1e-9)
 
     def save(self, dir: str | Path, *, rerun: bool = True) -> Path:
         """Write the run into folder `dir` as `wmr-mj run` does (metrics.json, scenario.toml,
@@ -127,8 +140,9 @@ def controller_table(controller: Any) -> dict[str, Any]:
 
 def load(dir: str | Path) -> Run:
     """The run written in folder `dir` (by `wmr-mj run`, `paper`, `sweep`, `simulate(out=...)`
-    or `Run.save`). Its timeseries are the file's rows, at the file's rate (`Run.dt`; about
-    `output.timeseries_hz`, 100 Hz by default), not the control step's."""
+    or `Run.save`). Its timeseries are the file's rows, at the file's rate and precision
+    (`Run.rate_hz`, `Run.full_rate`; about `output.timeseries_hz`, 50 Hz in float32 by default),
+    not the control step's."""
     import numpy as np
 
     path = Path(dir)

@@ -36,3 +36,14 @@ def positive_float(name: str, most: float | None = None) -> Callable[[str], floa
         return v
 
     return parse
+
+
+# What `--full-rate` sets: timeseries.npz keeps every control step, float64 (wmr_mj/runner.py).
+FULL_RATE = {"output.timeseries_hz": 0.0}
+
+
+def add_full_rate(p: argparse.ArgumentParser) -> None:
+    """The `--full-rate` flag of run, paper and sweep."""
+    p.add_argument("--full-rate", action="store_true",
+                   help="timeseries.npz keeps every control step in float64 "
+                        "(output.timeseries_hz = 0; default: 50 Hz rows in float32)")

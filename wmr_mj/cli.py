@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from wmr_mj.argtypes import positive_float, positive_int
+from wmr_mj.argtypes import FULL_RATE, add_full_rate, positive_float, positive_int
 from wmr_mj.errors import (
     MAX_JOBS,
     MAX_MAGNITUDE,
@@ -169,6 +169,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="write run.rrd (default on)")
     r.add_argument("--video", action="store_true", help="write video.mp4 (mujoco plant)")
     r.add_argument("--strict", action="store_true", help="exit 1 if the run diverges")
+    add_full_rate(r)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any dotted scenario key, e.g. disturbance.amplitude=100 (repeatable)")
 
@@ -186,6 +187,7 @@ def _parser() -> argparse.ArgumentParser:
     pp.add_argument("--quick", action="store_true",
                     help=f"the same matrix and physics for {QUICK:g} s a run: part of each "
                     "path, at the path's own speed")
+    add_full_rate(pp)
     pp.add_argument("--out", help="output folder (default recordings/paper[-quick])")
     pp.add_argument("--jobs", type=positive_int("--jobs", MAX_JOBS),
                     help="local worker processes (default: all cores; ignored with "
@@ -278,6 +280,7 @@ def _sweep_arguments(p: argparse.ArgumentParser) -> None:
                         f"{', '.join(METRIC_KEYS)})")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=False,
                    help="write each run's run.rrd (default off: sweeps stay light)")
+    add_full_rate(p)
     _batch_arguments(p)
 
 
@@ -301,6 +304,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
             "disturbance.name": a.disturbance, "plant": a.plant, "duration": a.duration,
             "dt": a.dt, "seed": a.seed}
     over.update(_parse_set(a.set))
+    if a.full_rate:
+        over.update(FULL_RATE)
     sc = resolve(a.config, over)
     out = Path(a.out) if a.out else DEFAULT_OUT / f"run-{label(sc)}"
     check_out_dir(out, files=RUN_FILES)
@@ -416,6 +421,9 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     scenarios = batch.paper_matrix(duration, trajectories, controllers, disturbances, plants,
                                    base=a.config)
     extra = rd.readings_matrix(duration, trajectories, names, plants, base=a.config)
+    if a.full_rate:
+        for sc in [*scenarios, *(sc for _, sc in extra)]:
+            sc["output"]["timeseries_hz"] = FULL_RATE["output.timeseries_hz"]
     every_sc = scenarios + [sc for _, sc in extra]
     jobs = min(a.jobs or default_jobs(), len(every_sc))
     backend, where = open_backend(a.scheduler, a.scheduler_timeout, jobs)
@@ -477,7 +485,8 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
         sweep.DEFAULT_OUT.with_name(f"{sweep.DEFAULT_OUT.name}-{study.name}") if study
         else sweep.DEFAULT_OUT)
     check_out_dir(out, files=("sweep.csv", "sweep.png", "study.md"))
-    tasks = sweep.plan_grid(axes, a.config, study.base if study else None, a.repeats)
+    base = {**(study.base if study else {}), **(FULL_RATE if a.full_rate else {})}
+    tasks = sweep.plan_grid(axes, a.config, base, a.repeats)
     n_comb = len(tasks) // a.repeats
     jobs = a.jobs or default_jobs()
     backend, where = open_backend(a.scheduler, a.scheduler_timeout, jobs)

@@ -35,7 +35,7 @@ from wmr_mj.outputs.files import (
     json_text,
 )
 from wmr_mj.outputs.folder import FolderLock, clear_run_files
-from wmr_mj.outputs.recording import RECORDING_HZ, stride_for
+from wmr_mj.outputs.recording import stride_for
 from wmr_mj.scenario import to_toml
 from wmr_mj.schema import LOG_GROUPS
 from wmr_mj.trajectories.registry import timing_summary
@@ -54,15 +54,24 @@ def timeseries(res: LoopResult, ref: np.ndarray) -> dict[str, np.ndarray]:
 
 def written_timeseries(ts: dict[str, np.ndarray], dt: float, hz: float
                        ) -> tuple[dict[str, np.ndarray], int]:
-    """What timeseries.npz holds: rows 0, s, 2s, ... of the full-rate log `ts` (s the stride that
-    brings control steps `dt` apart to about `hz`; 0 keeps every step), plus `dt` (s between the
-    written rows) and `stride` (control steps between them). Returns (arrays, stride).
+    """What timeseries.npz holds: rows 0, s, 2s, ... of the log `ts` (s the stride that brings
+    rows `dt` apart to about `hz`; 0 keeps every row), plus `dt` (s between the written rows) and
+    `stride` (rows of `ts` between them). Returns (arrays, stride).
+
+    Every row (s = 1) is written as it is, float64. Decimated rows are float32 but for `t`
+    (float64): round to nearest, so each value is within 2**-24 of itself relatively (6e-8; a
+    position within 16 m of the origin to 1e-6 m), and a magnitude beyond float32's 3.4e38 (the
+    last rows of a run blowing up) becomes an infinity.
 
     The rows run to the end of the log, past a divergence too (NaN there, as in the log), so that
     every file covers its scenario's duration the same way."""
     s = stride_for(dt, hz)
-    # Strided views: np.savez writes them without a gathered copy of the 360k-row log.
-    out = {k: v[::s] for k, v in ts.items()}
+    if s == 1:
+        # Views: np.savez writes them without a gathered copy of the 360k-row log.
+        out = dict(ts)
+    else:
+        with np.errstate(over="ignore"):  # beyond float32's range: inf, as documented
+            out = {k: v[::s] if k == "t" else v[::s].astype(np.float32) for k, v in ts.items()}
     out["dt"] = np.float64(s * dt)
     out["stride"] = np.int64(s)
     return out, s
@@ -282,9 +291,14 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
         written["stride"] = np.int64(round(float(written["dt"]) / float(sc["dt"])))
     result["timeseries"] = {"hz": 1.0 / float(written["dt"]), "dt": float(written["dt"]),
                             "stride": int(written["stride"]), "rows": len(written["t"])}
-    files[TIMESERIES] = atomic_savez(out / TIMESERIES, **written)
+    # Deflated when the run did not finish: its rows past the divergence are NaN and take no
+    # room then. A finished run's float32 rows deflate by a fifth only, for a third of a second
+    # of a 360 s run's process.
+    files[TIMESERIES] = atomic_savez(out / TIMESERIES, compress=result["status"] != "ok",
+                                     **written)
+    del written
     if rerun:
-        from wmr_mj.outputs.recording import record_runs
+        from wmr_mj.outputs.recording import RUN_RATES, record_runs
 
         env = parts.environment if parts is not None else _environment(sc)
         meta = {"trajectory": Path(sc["trajectory"]["name"]).stem,
@@ -293,17 +307,18 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
                 "status": result["status"], "diverged_at": result["diverged_at"]}
         if outcome.laser is not None:
             meta["laser"] = outcome.laser
-        # From the written rows when the recording's are among them (50 Hz of a 100 Hz
-        # file: every other row): the same rows, without record_runs' scans of the full
-        # log for its valid end (~25 ms for 360k rows: the log's columns are interleaved, so
-        # each scan reads the whole buffer).
-        rec_log = ts if stride_for(dt, RECORDING_HZ) % stride else written
-        if rec_log is written and not video and not keep:
-            # Copies of the written rows (7 MB for 360 s) let the full-rate arrays go before
+        # The recording's rows at its finest rate (the robot's pose), float64 from the log in
+        # memory: record_runs then scans 18k rows, not 360k, for the valid end (~25 ms: the
+        # log's columns are interleaved, so each scan of the full log reads the whole buffer).
+        s_rec = stride_for(dt, RUN_RATES.pose)
+        rec_log: dict[str, np.ndarray] = {k: v[::s_rec] for k, v in ts.items()}
+        rec_log["dt"] = np.float64(s_rec * dt)
+        if not video and not keep:
+            # Copies of those rows (3.5 MB for 360 s) let the full-rate arrays go before
             # rerun's import and the recording, together ~80 MB: a 360 s run's peak memory
             # is one of the benchmark's targets (bench/run.py).
-            rec_log = {k: np.array(v) for k, v in written.items()}
-            del ts, written
+            rec_log = {k: np.array(v) for k, v in rec_log.items()}
+            del ts
             outcome.timeseries = None
             if outcome.res is not None:
                 outcome.res.log = outcome.res.estimate = None
@@ -311,7 +326,7 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
                 parts.ref = parts.dist = parts.t = None
                 parts.sensors.release()
         files[RECORDING] = record_runs(
-            out / RECORDING, [(meta, rec_log)],
+            out / RECORDING, [(meta, rec_log)], decimate_to_hz=RUN_RATES,
             obstacles=env.obstacle_dicts() if env is not None else None)
     frames, res = outcome.frames, outcome.res
     if video and frames and parts is not None and res is not None:

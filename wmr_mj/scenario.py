@@ -67,9 +67,10 @@ def defaults() -> dict[str, Any]:
         # auto: the roundabout's roads for the roundabout and planned trajectories, nothing
         # otherwise; or a built-in map (roundabout, factory), or name = "map" with its shapes
         "environment": {"name": "auto"},
-        # Rate of the rows written to timeseries.npz, Hz (0: every control step). Metrics, the
-        # video and run.rrd are made from the full-rate log whatever this is.
-        "output": {"timeseries_hz": 100.0},
+        # Rate of the rows written to timeseries.npz, Hz (0: every control step, float64; a
+        # decimated file is float32 but for t: runner.written_timeseries). Metrics, the video
+        # and run.rrd are made from the full-rate log whatever this is.
+        "output": {"timeseries_hz": 25.0},
         # video.mp4, when asked for (`run --video`): camera chase | top | overview, frame size
         # in pixels, frames per second of the clip (wmr_mj/outputs/video_options.py)
         "video": dict(VIDEO_DEFAULTS),

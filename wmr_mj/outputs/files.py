@@ -161,14 +161,17 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> dict[str, Any]:
     return atomic_write_text(path, json_text(obj))
 
 
-def atomic_savez(path: str | os.PathLike[str], **arrays: np.ndarray) -> dict[str, Any]:
-    """Uncompressed: float64 time series barely compress (69 MB -> 54 MB for a 360 s run) and
+def atomic_savez(path: str | os.PathLike[str], *, compress: bool = False,
+                 **arrays: np.ndarray) -> dict[str, Any]:
+    """np.savez, atomically; deflated with `compress` (np.savez_compressed). Uncompressed by
+    default: float series barely compress (69 MB -> 54 MB for a 360 s run at full rate) and
     compressing them took half as long as the run itself. Returns the file's `digest`, hashed
     from the written temporary file (zipfile seeks back into what it wrote, so the bytes cannot
     be hashed on their way out)."""
+    save = np.savez_compressed if compress else np.savez
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+            save(f, **arrays)
             f.flush()
             os.fsync(f.fileno())
         d = file_digest(tmp)

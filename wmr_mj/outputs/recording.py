@@ -26,20 +26,34 @@ Entity layout (all time-varying data on the duration timeline `sim_time`, simula
         wheel_speed/{right,left}                       rad/s
 
 Decimation is a strided slice of the log passed in: rows 0, s, 2s, ... below the end of the
-valid data, with s = max(1, round(1 / (decimate_to_hz · dt))), dt the spacing of the log's rows
-(its 0-d `dt` entry if it has one, as timeseries.npz does, else that of its times). A run of N
-valid samples therefore gives ceil(N / s) rows on every temporal entity (360,001 samples at 1 ms
-and 50 Hz: s = 20, 18,001 rows). The valid data end at the first non-finite t, p or pose row, at
-`diverged_at`, or at the shortest array, whichever comes first. The log may be the control-rate
-one or already decimated (`wmr-mj run` passes the rows of its 100 Hz timeseries.npz, of which the
-50 Hz ones are every other: the same rows). Metrics are computed elsewhere at the full rate.
+valid data, with s = max(1, round(1 / (hz · dt))), dt the spacing of the log's rows (its 0-d `dt`
+entry if it has one, as timeseries.npz does, else that of its times), and hz the rate of the
+entity's kind (`Rates`). A run of N valid samples therefore gives ceil(N / s) rows on each
+temporal entity of that kind (360,001 samples at 1 ms and 50 Hz: s = 20, 18,001 rows). The valid
+data end at the first non-finite t, p or pose row, at `diverged_at`, or at the shortest array,
+whichever comes first. The log may be the control-rate one or already decimated (`wmr-mj run`
+passes the 50 Hz rows of its full-rate log, of which the 5 Hz ones are every 10th: the same
+rows as from the full log). Metrics are computed elsewhere at the full rate.
 
-Cost of a 360 s run at 50 Hz: 7 MB, 45-60 ms in a run's process on the project's 2-core machine
-(bench/run.py's child run; up to 0.11 s under load; was 0.1 s). Most of it is rerun encoding the
-13 scalar series (each temporal entity carries its own row ids and time column); the component
-columns are built straight from Arrow, as rerun's archetype column builders cost as much again in
-conversions. `paper`'s 36 runs make 185 MB of run.rrd at 50 Hz (the 9 that diverge within 10 ms
-are small) and a 38 MB paper.rrd at 10 Hz.
+Rates of `wmr-mj run`'s run.rrd (RUN_RATES), chosen for what each kind is looked at for:
+- the robot's pose, 50 Hz: the viewer shows the latest pose at the time cursor, without
+  interpolation, so this is the motion's frame rate when played at 1x (at the default 10x, 500
+  poses a second of playback); at the paper's speeds (at most 0.15 m/s) a pose is at most 3 mm
+  from the last, a few pixels even with the view zoomed to the robot.
+- the drawn paths and the reference's points, 5 Hz: segments of at most 3 cm at those speeds; on
+  the 5 m circle a chord is within 25 um of its arc, and a path's tip trails the robot by at most
+  0.2 s.
+- the scalar series, 5 Hz: 1,800 points in 360 s, 31 per period of the paper's 1 rad/s
+  disturbance. Content faster than 2.5 Hz aliases (the sampled AFC loop's step-to-step chatter):
+  the recording is for looking; the metrics see every step, and timeseries.npz holds every step
+  with `output.timeseries_hz = 0` (`--full-rate`).
+`paper` writes paper.rrd with its own rates and only what its views compare
+(outputs/report.py).
+
+Cost of a 360 s MuJoCo run at these rates: 1.5 MB (it was 7 MB with every entity at 50 Hz).
+Each temporal entity carries its own row ids and time column, so the 13 scalar series cost
+most of the recording's time; the component columns are built straight from Arrow, as rerun's
+archetype column builders cost as much again in conversions.
 """
 
 from __future__ import annotations
@@ -48,6 +62,7 @@ import math
 import os
 import uuid
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +73,9 @@ from wmr_mj.outputs.files import atomic_write_bytes
 from wmr_mj.registry import CONTROLLERS
 
 TIMELINE = "sim_time"
-RECORDING_HZ = 50.0  # the default rate of a recording's temporal entities
+RECORDING_HZ = 50.0  # the default rate of a recording's robot pose
+PATH_HZ = 5.0  # ... of its drawn paths (and the reference's points)
+SERIES_HZ = 5.0  # ... of its scalar series
 APPLICATION_ID = "wmr-mj"
 
 # Colours of controllers registered without one (wmr_mj/registry.py gives the built-ins theirs).
@@ -77,6 +94,25 @@ FLUSH_TIMEOUT_S = 60.0
 
 Run = tuple[Mapping[str, Any], Mapping[str, np.ndarray]]
 Obstacles = Sequence[Mapping[str, Any]]
+
+
+@dataclass(frozen=True)
+class Rates:
+    """The rates (Hz) a recording decimates its temporal entities to (None or 0: every
+    sample): `pose` the robot's Transform3D, `path` the path strips (and the static reference's
+    points), `series` the scalar series. The module docstring says why each is what it is."""
+
+    pose: float | None = RECORDING_HZ
+    path: float | None = PATH_HZ
+    series: float | None = SERIES_HZ
+
+    @classmethod
+    def of(cls, rates: Rates | float | None) -> Rates:
+        """`rates` itself, or one rate for every entity."""
+        return rates if isinstance(rates, Rates) else cls(rates, rates, rates)
+
+
+RUN_RATES = Rates()  # what `wmr-mj run` records in run.rrd
 
 
 def controller_color(controller: str) -> tuple[int, int, int]:
@@ -145,14 +181,16 @@ def _log_stride(log: Mapping[str, np.ndarray], end: int, decimate_to_hz: float |
 
 def recorded_slice(meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
                    decimate_to_hz: float | None = RECORDING_HZ) -> slice:
-    """The slice of the log that `record_runs` writes for this run: 0:end:stride."""
+    """The slice of the log that `record_runs` writes for this run's entities of a kind recorded
+    at `decimate_to_hz` (a rate of `Rates`): 0:end:stride."""
     end = valid_length(meta, log)
     return slice(0, end, _log_stride(log, end, decimate_to_hz))
 
 
 def recorded_indices(meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
                      decimate_to_hz: float | None = RECORDING_HZ) -> np.ndarray:
-    """Indices into the full-rate log of the rows that `record_runs` writes for this run."""
+    """Indices into the log of the rows that `record_runs` writes for this run's entities of a
+    kind recorded at `decimate_to_hz`."""
     return np.arange(len(log["t"]))[recorded_slice(meta, log, decimate_to_hz)]
 
 
@@ -331,26 +369,28 @@ def _log_scalars(rec: Any, entity: str, times: _Times, values: np.ndarray, name:
 
 
 def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
-             decimate_to_hz: float | None, robot_width: float) -> None:
+             rates: Rates, robot_width: float) -> None:
     import rerun as rr
 
-    # A strided slice, not fancy indexing: views, no gather over the 360k-row arrays.
-    sl = recorded_slice(meta, log, decimate_to_hz)
-    rows = len(range(sl.start, sl.stop, sl.step))
-    if rows == 0:
+    end = valid_length(meta, log)
+    if end == 0:
         return
+    # Strided slices, not fancy indexing: views, no gather over the 360k-row arrays.
+    sl_pose, sl_path, sl_series = (slice(0, end, _log_stride(log, end, hz))
+                                   for hz in (rates.pose, rates.path, rates.series))
     _, plant, ctrl, _ = _run_key(meta)
     color = _shade(controller_color(ctrl), plant)
     label = f"{plant} {ctrl}"
-    t_rec = np.asarray(log["t"], dtype=float)[sl]
-    times = _Times(t_rec)
-    # One element per row in every column: one offsets array serves them all.
-    offsets = np.arange(rows + 1, dtype=np.int32)
     w = world_path(meta)
+    t = np.asarray(log["t"], dtype=float)
+    p_all = np.asarray(log["p"], dtype=float)
+    pose_all = np.asarray(log["pose"], dtype=float)
 
-    p = np.asarray(log["p"], dtype=float)[sl]
-    pose = np.asarray(log["pose"], dtype=float)[sl]
-    for name, xy, z, radius in (("path_p", p, _Z_P, 0.012), ("path_a", pose[:, :2], _Z_A, 0.006)):
+    times = _Times(t[sl_path])
+    rows = len(times)
+    offsets = np.arange(rows + 1, dtype=np.int32)  # one element per row: serves every column
+    for name, xy, z, radius in (("path_p", p_all[sl_path], _Z_P, 0.012),
+                                ("path_a", pose_all[sl_path, :2], _Z_A, 0.006)):
         rec.log(f"{w}/{name}", rr.LineStrips3D.from_fields(
             colors=color if name == "path_p" else _darker(color, 0.75), radii=radius,
             labels=f"{label} {name[-1].upper()}", show_labels=False), static=True, strict=True)
@@ -365,16 +405,17 @@ def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
 
     # Footprint from just behind A to just past P: the robot's real outline is not part of the
     # log, and the A -> P bar is what the controller acts on.
-    d = float(np.hypot(*(p[0] - pose[0, :2])))
+    d = float(np.hypot(*(p_all[0] - pose_all[0, :2])))
     length = max(d, 0.1) + 0.2
     rec.log(f"{w}/robot", rr.Boxes3D(centers=[(d / 2, 0.0, 0.05)],
                                      half_sizes=[(length / 2, robot_width / 2, 0.05)],
                                      colors=color, labels=label, show_labels=False),
             static=True, strict=True)
+    pose = pose_all[sl_pose]
     half = pose[:, 2] / 2
-    zeros = np.zeros(rows)
+    zeros = np.zeros(len(pose))
     rec.send_columns(
-        f"{w}/robot", indexes=[times],
+        f"{w}/robot", indexes=[_Times(t[sl_pose])],
         columns=rr.Transform3D.columns(
             translation=np.column_stack([pose[:, :2], zeros]),
             quaternion=np.column_stack([zeros, zeros, np.sin(half), np.cos(half)])),
@@ -387,9 +428,11 @@ def _log_run(rec: Any, meta: Mapping[str, Any], log: Mapping[str, np.ndarray],
                                                     level=["WARN"]),
                          strict=True)
 
+    sl = sl_series
+    times = _Times(t[sl])
+    offsets = np.arange(len(times) + 1, dtype=np.int32)
     s = plots_path(meta)
-    ref = np.asarray(log["ref"], dtype=float)[sl]
-    err = ref[:, :2] - p
+    err = np.asarray(log["ref"], dtype=float)[sl, :2] - p_all[sl]
     _log_scalars(rec, f"{s}/err_x", times, err[:, 0], f"{label} x", color, offsets)
     _log_scalars(rec, f"{s}/err_y", times, err[:, 1], f"{label} y", color, offsets)
     _log_scalars(rec, f"{s}/err_pos", times, np.hypot(err[:, 0], err[:, 1]), f"{label} |e|",
@@ -497,21 +540,23 @@ def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[s
 
 def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
                 obstacles: Obstacles | Mapping[str, Obstacles] | None = None,
-                decimate_to_hz: float | None = RECORDING_HZ, *, robot_width: float = 0.3,
+                decimate_to_hz: Rates | float | None = RUN_RATES, *, robot_width: float = 0.3,
                 recording_name: str | None = None) -> dict[str, Any]:
     """Write one .rrd holding every run in `runs` ((meta, log) pairs), with a default blueprint.
 
     `obstacles` are drawn once under world/environment (dicts of type "cylinder" or "box", see the
     module docstring); a dict {trajectory: obstacles} draws each set under
     world/environment/<trajectory>, shown only in that trajectory's tabs.
-    Every temporal entity holds the rows `recorded_indices` selects (a strided slice to about
-    `decimate_to_hz`; None or 0 keeps every sample): ceil(N / stride) rows for N valid samples.
+    `decimate_to_hz` is the `Rates` of its temporal entities (RUN_RATES by default), or one rate
+    for all (None or 0 keeps every sample): each entity holds the rows `recorded_indices` selects
+    for its kind's rate, a strided slice, ceil(N / stride) rows for N valid samples.
     `robot_width` is the drawn width of the footprint (m), which reaches from A to P.
     The file appears atomically, complete with its footer, or not at all; an OSError while
     writing it is an OutputError. Returns the file's size and sha256 (`files.digest`).
     """
     import rerun as rr
 
+    rates = Rates.of(decimate_to_hz)
     groups_ob = _obstacle_groups(obstacles)
     metas = [meta for meta, _ in runs]
     logs = [log for _, log in runs]
@@ -539,9 +584,9 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
         for meta, log in runs:
             traj = str(meta["trajectory"])
             if traj not in drawn:
-                _log_reference(rec, traj, log, decimate_to_hz)
+                _log_reference(rec, traj, log, rates.path)
                 drawn.add(traj)
-            _log_run(rec, meta, log, decimate_to_hz, robot_width)
+            _log_run(rec, meta, log, rates, robot_width)
             if meta.get("laser"):
                 from wmr_mj.outputs.laser_recording import log_laser
 

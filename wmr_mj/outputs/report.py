@@ -24,7 +24,12 @@ ZERO_ERROR = 0.01    # m RMS: "track errors at zero level"
 DRIFT_FACTOR = 10.0  # PD "drifts" if its RMS error is this many times PD-AFC's
 START_FRACTION = 0.1  # "mostly at the start": the first 10 % of the run
 FIGURE_HZ = 50.0
-PAPER_RRD_HZ = 10.0
+# paper.rrd compares the runs: the paths and the robots in the top view, and the three error
+# series beside it, which is all its blueprint shows. Each run's torques, disturbance, estimate,
+# IN and wheel speeds are in its own run.rrd only, and nothing else of a run is stored twice but
+# those compared (at the rates below, which its 10x replay needs: a pose per displayed frame).
+PAPER_RRD_KEYS = ("t", "ref", "p", "pose", "dt")
+PAPER_RRD_HZ = {"pose": 10.0, "path": 5.0, "series": 5.0}
 
 
 def write_summary_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> None:
@@ -255,7 +260,7 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
     from wmr_mj.outputs.completeness import Incomplete
     from wmr_mj.outputs.figures import figure_paths_and_errors
     from wmr_mj.outputs.files import make_dir
-    from wmr_mj.outputs.recording import record_runs
+    from wmr_mj.outputs.recording import Rates, record_runs
 
     figdir = make_dir(out / "figures")
     logs: dict[tuple[str, str, str, str], dict[str, np.ndarray]] = {}
@@ -286,8 +291,9 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
                      f"track errors")
             figure_paths_and_errors(figdir / name, sel, title, obstacles=obstacles.get(traj, ()))
             figures.append((traj, dist, f"figures/{name}"))
-    # 10 Hz: 36 runs at 50 Hz make a 240 MB file; the figures above use 50 Hz.
-    record_runs(out / "paper.rrd", runs, obstacles=obstacles, decimate_to_hz=PAPER_RRD_HZ)
+    compared = [(meta, {k: log[k] for k in PAPER_RRD_KEYS if k in log}) for meta, log in runs]
+    record_runs(out / "paper.rrd", compared, obstacles=obstacles,
+                decimate_to_hz=Rates(**PAPER_RRD_HZ))
 
     lines = [
         "# Paper reproduction: PD, AFC and PD-AFC on MuJoCo and on the ideal model", "",
