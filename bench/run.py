@@ -34,7 +34,9 @@ a neighbour's burst of load slows both sides of a ratio alike.
    per-run spans), then on a pool of --jobs workers (wall time, worker start-up included), with
    where the workers' time went (process start, kernels loaded, loops, building and writing,
    the idle tail) and the target wall <= 1.1 x (sum of loop times / workers). The figures,
-   report and paper.rrd that `wmr-mj paper` writes after its runs are timed apart (one core).
+   report and paper.rrd that `wmr-mj paper` writes after its runs are timed apart (one core;
+   write_report's parts in `report_parts`), and the matrix's files measured by kind
+   (`file_bytes`, `total_mb`).
    `--only parallel --trajectories circle --matrix-duration 60` measures a subset.
 6. video: `render_video` (the whole call: scene lines, text, H.264 encoding) per frame against
    `mujoco.Renderer` alone (mj_forward, update_scene, render) on the same frames, size and options.
@@ -510,12 +512,23 @@ def _timed_report(out: Path, scenarios: list[dict[str, Any]], rows: list[dict[st
             obstacles[sc["trajectory"]["name"]] = env.obstacle_dicts()
     t0 = time.perf_counter()
     try:
-        report.write_report(out, rows, duration, {"wall_s": 0.0, "jobs": 2}, obstacles)
+        parts = report.write_report(out, rows, duration, {"wall_s": 0.0, "jobs": 2}, obstacles)
     finally:
         recording.record_runs = real
     total = time.perf_counter() - t0
+    sizes: dict[str, int] = {}
+    for f in out.rglob("*"):
+        if f.is_file() and not f.name.startswith("."):
+            # paper.rrd, summary.csv, ...; figures/*.png; */timeseries.npz, */run.rrd, ...
+            kind = (f.name if f.parent == out else
+                    f"{f.parent.name}/*{f.suffix}" if f.parent.name == "figures" else
+                    f"*/{f.name}")
+            sizes[kind] = sizes.get(kind, 0) + f.stat().st_size
     return {"report_s": total, "paper_rrd_s": spent["paper_rrd_s"],
-            "figures_and_report_md_s": total - spent["paper_rrd_s"]}
+            "figures_and_report_md_s": total - spent["paper_rrd_s"],
+            # write_report's own parts: import_s, load_s, figures_s, paper_rrd_s, report_md_s
+            "report_parts": parts or {},
+            "file_bytes": sizes, "total_mb": sum(sizes.values()) / 1e6}
 
 
 def _breakdown(stats: Any, docs: list[dict[str, Any]], names: list[str], wall: float,

@@ -136,8 +136,8 @@ def test_save_and_load_round_trip(tmp_path):
     assert run.rate_hz == 1000.0 and run.full_rate
     assert tuple(back.timeseries) == TIMESERIES_KEYS
     for k, v in run.timeseries.items():
-        # decimated rows: float32 but t
-        want = v[::4] if k == "t" else v[::4].astype(np.float32)
+        # decimated rows: float32 but t, ref and p
+        want = v[::4] if k in ("t", "ref", "p") else v[::4].astype(np.float32)
         np.testing.assert_array_equal(back.timeseries[k], want)
     doc = json.loads((folder / "metrics.json").read_text())
     assert doc["timeseries"] == {"hz": 250.0, "dt": 0.004, "stride": 4, "rows": 500}
@@ -158,8 +158,9 @@ def test_simulate_out_writes_what_run_writes(tmp_path):
     assert run.path == tmp_path / "r" and run.dt == 0.001
     back = wmr_mj.load(tmp_path / "r")
     assert back.dt == pytest.approx(0.04) and back.rate_hz == pytest.approx(25.0)
-    np.testing.assert_array_equal(back.timeseries["p"],
-                                  run.timeseries["p"][::40].astype(np.float32))
+    np.testing.assert_array_equal(back.timeseries["p"], run.timeseries["p"][::40])
+    np.testing.assert_array_equal(back.timeseries["pose"],
+                                  run.timeseries["pose"][::40].astype(np.float32))
 
 
 def test_load_refuses_a_folder_without_a_run(tmp_path):

@@ -36,9 +36,10 @@ def test_run_writes_the_contract_files(tmp_path):
     ts = np.load(out / "timeseries.npz")
     assert {"t", "ref", "p", "pose", "wheel_speed", "torque", "disturbance", "estimate",
             "inertia"} <= set(ts.files)
-    # output.timeseries_hz = 25 by default: every 40th of the 1000 control steps, float32 but t
-    assert ts["p"].shape == (25, 2) and ts["p"].dtype == np.float32
-    assert ts["t"].dtype == np.float64
+    # output.timeseries_hz = 25 by default: every 40th of the 1000 control steps, float32 but
+    # t, ref and p
+    assert ts["p"].shape == (25, 2) and ts["pose"].dtype == np.float32
+    assert ts["t"].dtype == ts["ref"].dtype == ts["p"].dtype == np.float64
     assert float(ts["dt"]) == pytest.approx(0.04) and int(ts["stride"]) == 40
     np.testing.assert_allclose(ts["t"], np.arange(25) * 0.04, atol=1e-9)
     assert m["timeseries"] == {"hz": pytest.approx(25.0), "dt": pytest.approx(0.04),
@@ -56,8 +57,8 @@ def test_timeseries_rate_decimates_the_file_not_the_metrics(tmp_path):
     assert zf["p"].dtype == np.float64  # every step: the log itself
     for k in ("t", "ref", "p", "pose", "wheel_speed", "torque", "disturbance", "estimate",
               "inertia"):
-        # rows 0, 20, 40, ..., rounded to float32 (t stays float64)
-        want = zf[k][::20] if k == "t" else zf[k][::20].astype(np.float32)
+        # rows 0, 20, 40, ..., rounded to float32 (t, ref and p stay float64)
+        want = zf[k][::20] if k in ("t", "ref", "p") else zf[k][::20].astype(np.float32)
         np.testing.assert_array_equal(zd[k], want, err_msg=k)
         assert zd[k].dtype == want.dtype, k
     mf = json.loads((full / "metrics.json").read_text())

@@ -11,9 +11,8 @@ from wmr_mj.outputs.recording import entity_paths, read_series
 
 @pytest.mark.parametrize("hz,stride", [(None, 40), ("0", 1), ("10", 100)])
 def test_run_rrd_holds_the_runs_series(tmp_path, hz, stride):
-    """The recording's rows are the full-rate log's, float64, whatever the npz's rate and
-    precision: its series rows 0, 200, 400, ... (5 Hz), the robot's pose rows 0, 20, 40, ...
-    (50 Hz)."""
+    """The recording's rows are the full-rate log's, whatever the npz's rate: its series rows
+    0, 200, 400, ... (5 Hz), the robot's pose rows 0, 20, 40, ... (50 Hz)."""
     from rerun.chunk import RrdReader
 
     out = tmp_path / "r"
@@ -23,8 +22,8 @@ def test_run_rrd_holds_the_runs_series(tmp_path, hz, stride):
     rrd = out / "run.rrd"
     ts = np.load(out / "timeseries.npz")
     assert int(ts["stride"]) == stride and len(ts["t"]) == 2000 // stride
-    assert ts["p"].dtype == (np.float64 if stride == 1 else np.float32)
-    assert ts["t"].dtype == np.float64
+    assert ts["pose"].dtype == (np.float64 if stride == 1 else np.float32)
+    assert ts["t"].dtype == ts["ref"].dtype == ts["p"].dtype == np.float64
     entities = entity_paths(rrd)
     base = "plots/circle/paper/analytic/pd-afc"
     for e in ("err_x", "err_y", "err_pos", "torque/right", "disturbance/left", "estimate/right",
@@ -37,14 +36,9 @@ def test_run_rrd_holds_the_runs_series(tmp_path, hz, stride):
     rows = sum(c.num_rows for c in RrdReader(str(rrd)).stream().filter(
         content=robot, components="Transform3D:translation", is_static=False))
     assert rows == 100  # 2 s at 50 Hz
+    # P and its reference are float64 in the file at any rate: the same error, to the bit
     idx = np.arange(0, 2000 // stride, 200 // stride)
-    expected = ts["ref"][idx, 0].astype(float) - ts["p"][idx, 0]
-    if stride == 1:  # the file is the log: the same bits
-        np.testing.assert_array_equal(err_x, expected)
-    else:  # float32 rows: each position within 2**-24 of itself
-        bound = 2.0 ** -24 * (np.abs(ts["ref"][idx, 0]) + np.abs(ts["p"][idx, 0]))
-        assert (np.abs(err_x - expected) <= bound).all()
-        assert not np.array_equal(err_x, expected)  # the recording has the float64 values
+    np.testing.assert_array_equal(err_x, ts["ref"][idx, 0] - ts["p"][idx, 0])
 
 
 def test_run_video_writes_an_mp4_of_the_configured_size_and_count(tmp_path):

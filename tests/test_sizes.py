@@ -37,8 +37,10 @@ def _run_bytes(out: Path, duration: float) -> tuple[int, int]:
 
 def test_a_full_length_run_fits_the_paper_matrix_budget(tmp_path, capsys):
     """Two short runs give the bytes per simulated second; a 360 s run, scaled from them, with
-    its share of paper.rrd, stays within 150 MB / 36 (the measured figure is about 2.8 MB)."""
-    short, long_ = 4.0, 12.0
+    its share of paper.rrd, stays within 85 % of 150 MB / 36, the rest left for the matrix's
+    figures and tables (this run, the ideal model under the paper's disturbance, makes about
+    3.1 MB)."""
+    short, long_ = 2.0, 8.0
     a, pa = _run_bytes(tmp_path / "a", short)
     b, pb = _run_bytes(tmp_path / "b", long_)
     capsys.readouterr()
@@ -46,10 +48,10 @@ def test_a_full_length_run_fits_the_paper_matrix_budget(tmp_path, capsys):
     projected = a + pa + per_s * (PAPER_DURATION - short)
     print(f"{per_s:.0f} B per simulated second; a {PAPER_DURATION:g} s run: "
           f"{projected / 1e6:.2f} MB (budget {BUDGET_BYTES_PER_RUN / 1e6:.2f} MB)")
-    assert 0 < per_s and projected <= 0.8 * BUDGET_BYTES_PER_RUN
-    # timeseries.npz: 25 rows a second of 8 B of t and 23 float32 columns
+    assert 0 < per_s and projected <= 0.85 * BUDGET_BYTES_PER_RUN
+    # timeseries.npz: 25 rows a second of 11 float64 columns (t, ref, p) and 13 float32 ones
     npz = (tmp_path / "b" / "timeseries.npz").stat().st_size
-    assert npz < 1.05 * 25 * long_ * (8 + 23 * 4) + 4096
+    assert npz < 25 * long_ * (11 * 8 + 13 * 4) + 4096
 
 
 def test_full_rate_keeps_every_step_bit_for_bit(tmp_path, capsys):

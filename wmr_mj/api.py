@@ -38,9 +38,9 @@ class Run:
     metrics: metrics.json's `metrics` (the contract's keys and more; NaN as None).
     timeseries: numpy arrays, one row per control step in float64 for a run just simulated;
         for a run loaded from its folder, what timeseries.npz holds: its rows (about
-        `output.timeseries_hz`, 50 Hz by default), float32 but `t` when decimated, float64 at
-        the full rate. `dt` is their spacing, `rate_hz` their rate. Keys: TIMESERIES_KEYS
-        (docs/api.md). Rows after a divergence are NaN.
+        `output.timeseries_hz`, 25 Hz by default), float32 but `t`, `ref` and `p` when
+        decimated, float64 at the full rate. `dt` is their spacing, `rate_hz` their rate.
+        Keys: TIMESERIES_KEYS (docs/api.md). Rows after a divergence are NaN.
     scenario: the resolved scenario (as scenario.toml holds it).
     dt: seconds between two rows of `timeseries`.
     document: the whole of metrics.json (also `reference`, `timing`, `provenance`).
@@ -141,8 +141,8 @@ def controller_table(controller: Any) -> dict[str, Any]:
 def load(dir: str | Path) -> Run:
     """The run written in folder `dir` (by `wmr-mj run`, `paper`, `sweep`, `simulate(out=...)`
     or `Run.save`). Its timeseries are the file's rows, at the file's rate and precision
-    (`Run.rate_hz`, `Run.full_rate`; about `output.timeseries_hz`, 50 Hz in float32 by default),
-    not the control step's."""
+    (`Run.rate_hz`, `Run.full_rate`; about `output.timeseries_hz`, 25 Hz by default, mostly
+    float32), not the control step's."""
     import numpy as np
 
     path = Path(dir)

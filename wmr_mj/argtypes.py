@@ -46,4 +46,4 @@ def add_full_rate(p: argparse.ArgumentParser) -> None:
     """The `--full-rate` flag of run, paper and sweep."""
     p.add_argument("--full-rate", action="store_true",
                    help="timeseries.npz keeps every control step in float64 "
-                        "(output.timeseries_hz = 0; default: 50 Hz rows in float32)")
+                        "(output.timeseries_hz = 0; default: 25 Hz rows, mostly float32)")

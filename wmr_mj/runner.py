@@ -52,16 +52,23 @@ def timeseries(res: LoopResult, ref: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+# What a decimated timeseries.npz keeps in float64: the time (exact look-ups by time), and P
+# and its reference, whose difference is the track error: float32's rounding of a coordinate
+# (up to 1e-6 m within 16 m of the origin) is a tenth of the smallest errors of the paper
+# matrix (22 um RMS, PD-AFC on the ideal model's roundabout) and more than the algebraic
+# reading's (1e-7 m).
+FLOAT64_KEYS = ("t", "ref", "p")
+
+
 def written_timeseries(ts: dict[str, np.ndarray], dt: float, hz: float
                        ) -> tuple[dict[str, np.ndarray], int]:
     """What timeseries.npz holds: rows 0, s, 2s, ... of the log `ts` (s the stride that brings
     rows `dt` apart to about `hz`; 0 keeps every row), plus `dt` (s between the written rows) and
     `stride` (rows of `ts` between them). Returns (arrays, stride).
 
-    Every row (s = 1) is written as it is, float64. Decimated rows are float32 but for `t`
-    (float64): round to nearest, so each value is within 2**-24 of itself relatively (6e-8; a
-    position within 16 m of the origin to 1e-6 m), and a magnitude beyond float32's 3.4e38 (the
-    last rows of a run blowing up) becomes an infinity.
+    Every row (s = 1) is written as it is, float64. Decimated rows are float32 (round to
+    nearest: within 2**-24, 6e-8, of each value relatively; a magnitude beyond float32's 3.4e38,
+    the last rows of a run blowing up, becomes an infinity) but for FLOAT64_KEYS.
 
     The rows run to the end of the log, past a divergence too (NaN there, as in the log), so that
     every file covers its scenario's duration the same way."""
@@ -71,7 +78,8 @@ def written_timeseries(ts: dict[str, np.ndarray], dt: float, hz: float
         out = dict(ts)
     else:
         with np.errstate(over="ignore"):  # beyond float32's range: inf, as documented
-            out = {k: v[::s] if k == "t" else v[::s].astype(np.float32) for k, v in ts.items()}
+            out = {k: v[::s] if k in FLOAT64_KEYS else v[::s].astype(np.float32)
+                   for k, v in ts.items()}
     out["dt"] = np.float64(s * dt)
     out["stride"] = np.int64(s)
     return out, s

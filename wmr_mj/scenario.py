@@ -68,8 +68,8 @@ def defaults() -> dict[str, Any]:
         # otherwise; or a built-in map (roundabout, factory), or name = "map" with its shapes
         "environment": {"name": "auto"},
         # Rate of the rows written to timeseries.npz, Hz (0: every control step, float64; a
-        # decimated file is float32 but for t: runner.written_timeseries). Metrics, the video
-        # and run.rrd are made from the full-rate log whatever this is.
+        # decimated file is float32 but for t, ref and p: runner.written_timeseries). Metrics,
+        # the video and run.rrd are made from the full-rate log whatever this is.
         "output": {"timeseries_hz": 25.0},
         # video.mp4, when asked for (`run --video`): camera chase | top | overview, frame size
         # in pixels, frames per second of the clip (wmr_mj/outputs/video_options.py)

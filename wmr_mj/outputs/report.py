@@ -5,10 +5,11 @@ Built from the run folders `batch.run_batch` wrote, so a report can be re-made w
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +25,10 @@ ZERO_ERROR = 0.01    # m RMS: "track errors at zero level"
 DRIFT_FACTOR = 10.0  # PD "drifts" if its RMS error is this many times PD-AFC's
 START_FRACTION = 0.1  # "mostly at the start": the first 10 % of the run
 FIGURE_HZ = 50.0
-# paper.rrd compares the runs: the paths and the robots in the top view, and the three error
-# series beside it, which is all its blueprint shows. Each run's torques, disturbance, estimate,
-# IN and wheel speeds are in its own run.rrd only, and nothing else of a run is stored twice but
-# those compared (at the rates below, which its 10x replay needs: a pose per displayed frame).
+# paper.rrd holds what it compares, all its blueprint shows: each run's paths and robot in the
+# top view and its three error series. A run's torques, disturbance, estimate, IN and wheel
+# speeds are in its own run.rrd only. The pose at 10 Hz: the default 10x replay then has a new
+# pose in every frame a 60 Hz display draws.
 PAPER_RRD_KEYS = ("t", "ref", "p", "pose", "dt")
 PAPER_RRD_HZ = {"pose": 10.0, "path": 5.0, "series": 5.0}
 
@@ -250,18 +251,50 @@ def _paths_line(rows: Sequence[dict[str, Any]], duration: float) -> list[str]:
             + ".", ""]
 
 
+@contextlib.contextmanager
+def _figure_pool(jobs: int, figures: int) -> Iterator[Any]:
+    """A pool of up to `jobs` processes for `figures` figures, or None (one job, or two figures
+    or fewer: a worker's start, its imports, costs about as much as drawing one): stopped at
+    once if the block fails or is interrupted."""
+    if jobs < 2 or figures < 3:
+        yield None
+        return
+    from wmr_mj.batch import terminate_pool
+    from wmr_mj.pool import spawn_pool
+
+    pool = spawn_pool(min(jobs, figures))
+    try:
+        yield pool
+    except BaseException:
+        terminate_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
 def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
                  timing: dict[str, float], obstacles: dict[str, list[dict[str, Any]]],
-                 readings: Sequence[dict[str, Any]] = ()) -> None:
+                 readings: Sequence[dict[str, Any]] = ()) -> dict[str, float]:
     """Figures, paper.rrd and report.md from the run folders under `out`.
 
     A run's series are drawn only from a timeseries.npz that matches its metrics.json's sha256;
-    a folder damaged since its row was read is left out of the figures and of paper.rrd."""
+    a folder damaged since its row was read is left out of the figures and of paper.rrd.
+    The figures are drawn by `timing["jobs"]` worker processes when that is more than one, while
+    this process writes paper.rrd.
+    Returns the wall time of each part (s): `import_s` (matplotlib, rerun), `load_s` (reading
+    the run folders), `figures_s` (until the last figure is written; it includes `paper_rrd_s`
+    when the figures are drawn in parallel), `paper_rrd_s`, `report_md_s`, and `report_s`, all
+    of it."""
+    import time
+
+    t0 = time.perf_counter()
+    import rerun  # noqa: F401 - imported by record_runs: timed here, apart from the recording
+
     from wmr_mj.outputs.completeness import Incomplete
     from wmr_mj.outputs.figures import figure_paths_and_errors
     from wmr_mj.outputs.files import make_dir
     from wmr_mj.outputs.recording import Rates, record_runs
 
+    spent = {"import_s": time.perf_counter() - t0}
     figdir = make_dir(out / "figures")
     logs: dict[tuple[str, str, str, str], dict[str, np.ndarray]] = {}
     runs = []
@@ -276,10 +309,12 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
         runs.append(({"trajectory": key[0], "controller": key[1], "disturbance": key[2],
                       "plant": key[3], "status": r["status"], "diverged_at": r["diverged_at"]},
                      log))
+    spent["load_s"] = time.perf_counter() - t0 - spent["import_s"]
     trajectories = list(dict.fromkeys(r["trajectory"] for r in rows))
     disturbances = list(dict.fromkeys(r["disturbance"] for r in rows))
     plants = list(dict.fromkeys(r["plant"] for r in rows))
     figures: list[tuple[str, str, str]] = []
+    drawings = []
     for traj in trajectories:
         for dist in disturbances:
             sel = [run for run in runs if run[0]["trajectory"] == traj
@@ -289,11 +324,28 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
             name = f"{traj}-{dist}.png"
             title = (f"{traj} path, disturbance {dist}: reference and actual paths of P, x and y "
                      f"track errors")
-            figure_paths_and_errors(figdir / name, sel, title, obstacles=obstacles.get(traj, ()))
+            drawings.append((figdir / name, sel, title, obstacles.get(traj, ())))
             figures.append((traj, dist, f"figures/{name}"))
-    compared = [(meta, {k: log[k] for k in PAPER_RRD_KEYS if k in log}) for meta, log in runs]
-    record_runs(out / "paper.rrd", compared, obstacles=obstacles,
-                decimate_to_hz=Rates(**PAPER_RRD_HZ))
+    t1 = time.perf_counter()
+    with _figure_pool(int(timing.get("jobs", 1)), len(drawings)) as pool:
+        # Each figure costs seconds of matplotlib's layout and drawing, one core each: on the
+        # batch's cores when it had several, while this process writes paper.rrd.
+        pending = [pool.submit(figure_paths_and_errors, path, sel, title, obstacles=obs)
+                   for path, sel, title, obs in drawings] if pool is not None else []
+        if pool is None:
+            for path, sel, title, obs in drawings:
+                figure_paths_and_errors(path, sel, title, obstacles=obs)
+        t2 = time.perf_counter()
+        compared = [(meta, {k: log[k] for k in PAPER_RRD_KEYS if k in log})
+                    for meta, log in runs]
+        record_runs(out / "paper.rrd", compared, obstacles=obstacles,
+                    decimate_to_hz=Rates(**PAPER_RRD_HZ))
+        spent["paper_rrd_s"] = time.perf_counter() - t2
+        for f in pending:
+            f.result()
+    spent["figures_s"] = time.perf_counter() - t1 - (0.0 if pool is not None
+                                                     else spent["paper_rrd_s"])
+    t1 = time.perf_counter()
 
     lines = [
         "# Paper reproduction: PD, AFC and PD-AFC on MuJoCo and on the ideal model", "",
@@ -334,3 +386,6 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
     lines += ["Why the plants differ and why each reading gives what it gives, with the "
               "measurements behind it: `docs/paper-mapping.md`.", ""]
     atomic_write_text(out / "report.md", "\n".join(lines))
+    spent["report_md_s"] = time.perf_counter() - t1
+    spent["report_s"] = time.perf_counter() - t0
+    return spent
