@@ -5,11 +5,10 @@ Built from the run folders `batch.run_batch` wrote, so a report can be re-made w
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -251,26 +250,6 @@ def _paths_line(rows: Sequence[dict[str, Any]], duration: float) -> list[str]:
             + ".", ""]
 
 
-@contextlib.contextmanager
-def _figure_pool(jobs: int, figures: int) -> Iterator[Any]:
-    """A pool of up to `jobs` processes for `figures` figures, or None (one job, or two figures
-    or fewer: a worker's start, its imports, costs about as much as drawing one): stopped at
-    once if the block fails or is interrupted."""
-    if jobs < 2 or figures < 3:
-        yield None
-        return
-    from wmr_mj.batch import terminate_pool
-    from wmr_mj.pool import spawn_pool
-
-    pool = spawn_pool(min(jobs, figures))
-    try:
-        yield pool
-    except BaseException:
-        terminate_pool(pool)
-        raise
-    pool.shutdown(wait=True)
-
-
 def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
                  timing: dict[str, float], obstacles: dict[str, list[dict[str, Any]]],
                  readings: Sequence[dict[str, Any]] = ()) -> dict[str, float]:
@@ -278,12 +257,8 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
 
     A run's series are drawn only from a timeseries.npz that matches its metrics.json's sha256;
     a folder damaged since its row was read is left out of the figures and of paper.rrd.
-    The figures are drawn by `timing["jobs"]` worker processes when that is more than one, while
-    this process writes paper.rrd.
     Returns the wall time of each part (s): `import_s` (matplotlib, rerun), `load_s` (reading
-    the run folders), `figures_s` (until the last figure is written; it includes `paper_rrd_s`
-    when the figures are drawn in parallel), `paper_rrd_s`, `report_md_s`, and `report_s`, all
-    of it."""
+    the run folders), `figures_s`, `paper_rrd_s`, `report_md_s`, and `report_s`, all of it."""
     import time
 
     t0 = time.perf_counter()
@@ -327,24 +302,16 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
             drawings.append((figdir / name, sel, title, obstacles.get(traj, ())))
             figures.append((traj, dist, f"figures/{name}"))
     t1 = time.perf_counter()
-    with _figure_pool(int(timing.get("jobs", 1)), len(drawings)) as pool:
-        # Each figure costs seconds of matplotlib's layout and drawing, one core each: on the
-        # batch's cores when it had several, while this process writes paper.rrd.
-        pending = [pool.submit(figure_paths_and_errors, path, sel, title, obstacles=obs)
-                   for path, sel, title, obs in drawings] if pool is not None else []
-        if pool is None:
-            for path, sel, title, obs in drawings:
-                figure_paths_and_errors(path, sel, title, obstacles=obs)
-        t2 = time.perf_counter()
-        compared = [(meta, {k: log[k] for k in PAPER_RRD_KEYS if k in log})
-                    for meta, log in runs]
-        record_runs(out / "paper.rrd", compared, obstacles=obstacles,
-                    decimate_to_hz=Rates(**PAPER_RRD_HZ))
-        spent["paper_rrd_s"] = time.perf_counter() - t2
-        for f in pending:
-            f.result()
-    spent["figures_s"] = time.perf_counter() - t1 - (0.0 if pool is not None
-                                                     else spent["paper_rrd_s"])
+    # One after another in this process: drawn by a pool of fresh processes they took longer
+    # (each worker pays matplotlib's imports and its first figure's font set-up).
+    for path, sel, title, obs in drawings:
+        figure_paths_and_errors(path, sel, title, obstacles=obs)
+    spent["figures_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    compared = [(meta, {k: log[k] for k in PAPER_RRD_KEYS if k in log}) for meta, log in runs]
+    record_runs(out / "paper.rrd", compared, obstacles=obstacles,
+                decimate_to_hz=Rates(**PAPER_RRD_HZ))
+    spent["paper_rrd_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
 
     lines = [
