@@ -300,8 +300,8 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
     result["timeseries"] = {"hz": 1.0 / float(written["dt"]), "dt": float(written["dt"]),
                             "stride": int(written["stride"]), "rows": len(written["t"])}
     # Deflated when the run did not finish: its rows past the divergence are NaN and take no
-    # room then. A finished run's float32 rows deflate by a fifth only, for a third of a second
-    # of a 360 s run's process.
+    # room then. A finished run's rows deflate by a fifth only, for many times the time of
+    # writing them.
     files[TIMESERIES] = atomic_savez(out / TIMESERIES, compress=result["status"] != "ok",
                                      **written)
     del written
