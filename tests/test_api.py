@@ -125,7 +125,7 @@ def test_simulate_refuses_what_is_not_a_controller():
 
 def test_save_and_load_round_trip(tmp_path):
     run = wmr_mj.simulate({**SHORT, "output": {"timeseries_hz": 250.0}})
-    folder = run.save(tmp_path / "saved", rerun=False)
+    folder = run.save(tmp_path / "saved", rerun=False, figures=())
     assert sorted(p.name for p in folder.iterdir()) == ["metrics.json", "scenario.toml",
                                                         "timeseries.npz"]
     back = wmr_mj.load(folder)
@@ -142,7 +142,7 @@ def test_save_and_load_round_trip(tmp_path):
     doc = json.loads((folder / "metrics.json").read_text())
     assert doc["timeseries"] == {"hz": 250.0, "dt": 0.004, "stride": 4, "rows": 500}
     # A loaded run saves again as it is (its rows are already at the file's rate).
-    again = wmr_mj.load(back.save(tmp_path / "again", rerun=False))
+    again = wmr_mj.load(back.save(tmp_path / "again", rerun=False, figures=()))
     for k, v in back.timeseries.items():
         np.testing.assert_array_equal(again.timeseries[k], v)
     assert json.loads((tmp_path / "again" / "metrics.json").read_text())["timeseries"] == \
@@ -154,7 +154,7 @@ def test_save_and_load_round_trip(tmp_path):
 def test_simulate_out_writes_what_run_writes(tmp_path):
     run = wmr_mj.simulate({**SHORT, "duration": 0.5}, out=tmp_path / "r")
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == [
-        "metrics.json", "run.rrd", "scenario.toml", "timeseries.npz"]
+        "figure.png", "metrics.json", "run.rrd", "scenario.toml", "timeseries.npz"]
     assert run.path == tmp_path / "r" and run.dt == 0.001
     back = wmr_mj.load(tmp_path / "r")
     assert back.dt == pytest.approx(0.04) and back.rate_hz == pytest.approx(25.0)

@@ -204,8 +204,8 @@ def test_a_run_into_a_used_folder_leaves_nothing_of_the_earlier_run(tmp_path):
     _no_temp_files(out)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["scenario"]["controller"]["name"] == "pd"
-    assert set(doc["files"]) == {"scenario.toml", "timeseries.npz"}
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "notes.txt",
+    assert set(doc["files"]) == {"scenario.toml", "timeseries.npz", "figure.png"}
+    assert sorted(p.name for p in out.iterdir()) == ["figure.png", "metrics.json", "notes.txt",
                                                      "scenario.toml", "timeseries.npz"]
 
 
@@ -339,11 +339,14 @@ def _on_full_disk(tmp_path: Path, size: str, *args: str) -> tuple[subprocess.Com
 
 
 @needs_tmpfs
-@pytest.mark.parametrize("duration,fails", [("60", "timeseries.npz"), ("30", "run.rrd")])
+@pytest.mark.parametrize("duration,fails", [("60", "timeseries.npz"), ("30", "run.rrd"),
+                                            ("2", "figure.png")])
 def test_a_full_disk_is_one_line_and_leaves_no_partial_claim(tmp_path, duration, fails):
     mnt = tmp_path / "mnt"
+    # The figure (a few hundred kB) is written before run.rrd: without it, run.rrd fills the disk.
+    formats = "none" if fails == "run.rrd" else "png"
     r, wall, files = _on_full_disk(tmp_path, "200k", "run", "--plant", "analytic", "--duration",
-                                   duration, "--out", str(mnt / "run"))
+                                   duration, "--figure-format", formats, "--out", str(mnt / "run"))
     print(f"full disk at {fails}: exit {r.returncode} after {wall:.1f} s (with start-up)")
     _one_line(r, 1, str(mnt / "run" / fails), "No space left on device")
     assert wall < 60  # not a hang; the fault itself is a few ms after the loop
@@ -375,7 +378,8 @@ def test_a_full_disk_while_ffmpeg_writes_the_video(tmp_path):
     # The npz (about 120 kB for 6 s) fits; the video does not.
     r, wall, files = _on_full_disk(tmp_path, "150k", "run", "--disturbance", "none",
                                    "--duration", "6", "--set", "trajectory.period=360",
-                                   "--no-rerun", "--video", "--out", str(mnt / "run"))
+                                   "--no-rerun", "--figure-format", "none", "--video", "--out",
+                                   str(mnt / "run"))
     _one_line(r, 1, str(mnt / "run" / "video.mp4"), "No space left on device")
     names = [Path(f).name for f in files]
     assert not [n for n in names if ".tmp-" in n], files

@@ -1,8 +1,10 @@
-"""The Python interface: run a scenario and get its arrays, read a run folder back (docs/api.md).
+"""The Python interface: run a scenario and get its arrays, on one plant or on both, read a run
+folder back (docs/api.md).
 
     import wmr_mj
     run = wmr_mj.simulate({"plant": "analytic", "duration": 20.0})
     run.status, run.metrics["rms_pos"], run.timeseries["p"]
+    both = wmr_mj.compare({"duration": 20.0}, out="cmp")   # {"mujoco": Run, "analytic": Run}
 
 Importing this module (and `wmr_mj`) imports neither MuJoCo nor numpy: they are imported by the
 first call that needs them.
@@ -12,7 +14,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -68,10 +70,12 @@ class Run:
         """Whether `timeseries` holds every control step (the scenario's `dt` apart)."""
         return math.isclose(self.dt, float(self.scenario.get("dt", 0.0)), rel_tol=1e-9)
 
-    def save(self, dir: str | Path, *, rerun: bool = True) -> Path:
+    def save(self, dir: str | Path, *, rerun: bool = True,
+             figures: Sequence[str] = ("png",)) -> Path:
         """Write the run into folder `dir` as `wmr-mj run` does (metrics.json, scenario.toml,
-        timeseries.npz at the scenario's `output.timeseries_hz`, and run.rrd unless `rerun` is
-        False; no video). Returns the folder; `load(dir)` reads it back."""
+        timeseries.npz at the scenario's `output.timeseries_hz`, figure.png in each of
+        `figures` ("png", "svg", "pdf"; () for none), and run.rrd unless `rerun` is False; no
+        video). Returns the folder; `load(dir)` reads it back."""
         from wmr_mj.outputs.files import check_out_dir
         from wmr_mj.outputs.folder import RUN_FILES
         from wmr_mj.runner import Outcome, save_run
@@ -84,14 +88,15 @@ class Run:
         doc.update({"status": self.status, "diverged_at": self.diverged_at,
                     "reason": self.reason, "scenario": self.scenario, "metrics": self.metrics})
         ts = self.timeseries if self.timeseries else None
-        save_run(out, Outcome(doc, ts, None), rerun=rerun, row_dt=self.dt)
+        save_run(out, Outcome(doc, ts, None), rerun=rerun, row_dt=self.dt,
+                 figures=_formats(figures))
         self.path = out
         return out
 
 
 def simulate(scenario: Mapping[str, Any] | str | Path | None = None, *,
              controller: Any = None, out: str | Path | None = None,
-             progress: bool = False) -> Run:
+             progress: bool = False, figures: Sequence[str] = ("png",)) -> Run:
     """Run one scenario and return it with its full-rate arrays.
 
     scenario: a table shaped like a scenario TOML file ({"plant": "analytic", "controller":
@@ -103,11 +108,60 @@ def simulate(scenario: Mapping[str, Any] | str | Path | None = None, *,
         then records `{"name": <its name attribute or class name>, "object": <its class>}`.
     out: a folder to write the files `wmr-mj run` writes (with run.rrd; no video).
     progress: a progress bar on stderr.
+    figures: the formats of the figure written into `out` ("png", "svg", "pdf"; () for none).
 
     Bad input raises wmr_mj.errors.InputError, whose message names the key, the value and what
     is allowed. A run that diverges is returned like any other (`status`, `reason`).
+    To run a scenario on both plants, see `compare`.
     """
     from wmr_mj.runner import execute
+
+    sc = _scenario(scenario, controller)
+    formats = _formats(figures)
+    _check_out(out)
+    outcome = execute(sc, out, rerun=True, progress=progress, controller=controller,
+                      keep=True, figures=formats)
+    return _run(outcome.result, outcome.timeseries or {}, float(sc["dt"]),
+                Path(out) if out is not None else None)
+
+
+def compare(scenario: Mapping[str, Any] | str | Path | None = None, *,
+            controller: Any = None, out: str | Path | None = None,
+            progress: bool = False, figures: Sequence[str] = ("png",)) -> dict[str, Run]:
+    """Run one scenario on both plants, as `wmr-mj run --plant both` does; return
+    {"mujoco": Run, "analytic": Run}, each with its full-rate arrays.
+
+    The arguments are simulate's; the scenario's own `plant` is set aside. With `out`, the
+    folder gets out/mujoco/ and out/analytic/ (each a run folder), out/compare.png (in each of
+    `figures`), out/run.rrd holding both plants (entity paths name the plant; the default
+    blueprint overlays them) and out/compare.json (what each run came to, the distance between
+    the plants' paths of P, the files with their sha256). A run that is interrupted stops the
+    comparison: the plants run so far are returned, and no compare file is written.
+    """
+    from wmr_mj.both_plants import run_both
+    from wmr_mj.runner import execute
+    from wmr_mj.scenario import PLANTS
+
+    sc = _scenario(scenario, controller)
+    formats = _formats(figures)
+    _check_out(out)
+    if out is not None:
+        outcomes = run_both(sc, out, rerun=True, progress=progress, figures=formats,
+                            controller=controller, keep=True)
+    else:
+        outcomes = {}
+        for plant in PLANTS:
+            outcomes[plant] = execute({**sc, "plant": plant}, None, progress=progress,
+                                      controller=controller, keep=True)
+            if outcomes[plant].result["status"] == "interrupted":
+                break
+    return {plant: _run(o.result, o.timeseries or {}, float(sc["dt"]),
+                        Path(out) / plant if out is not None else None)
+            for plant, o in outcomes.items()}
+
+
+def _scenario(scenario: Mapping[str, Any] | str | Path | None, controller: Any
+              ) -> dict[str, Any]:
     from wmr_mj.scenario import resolve
 
     sc = resolve(scenario)
@@ -117,15 +171,23 @@ def simulate(scenario: Mapping[str, Any] | str | Path | None = None, *,
             raise InputError("controller", type(controller).__name__,
                              "an object with reset() and step(obs, ref) -> (tau_r, tau_l)")
         sc["controller"] = controller_table(controller)
+    return sc
+
+
+def _check_out(out: str | Path | None) -> None:
     if out is not None:
         from wmr_mj.outputs.files import check_out_dir
         from wmr_mj.outputs.folder import RUN_FILES
 
         check_out_dir(Path(out), field="out", files=RUN_FILES)
-    outcome = execute(sc, out, rerun=True, progress=progress, controller=controller,
-                      keep=True)
-    return _run(outcome.result, outcome.timeseries or {}, float(sc["dt"]),
-                Path(out) if out is not None else None)
+
+
+def _formats(figures: Sequence[str]) -> tuple[str, ...]:
+    from wmr_mj.outputs.figure_style import parse_formats
+
+    if isinstance(figures, str):
+        return parse_formats(figures, "figures")
+    return parse_formats(",".join(figures), "figures") if figures else ()
 
 
 def controller_table(controller: Any) -> dict[str, Any]:

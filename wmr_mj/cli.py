@@ -160,7 +160,9 @@ def _parser() -> argparse.ArgumentParser:
     # The names registered here, in this process or by installed packages (wmr_mj/registry.py).
     r.add_argument("--controller", choices=CONTROLLERS.names())
     r.add_argument("--disturbance", choices=DISTURBANCES.names())
-    r.add_argument("--plant", choices=["mujoco", "analytic"])
+    r.add_argument("--plant", choices=["mujoco", "analytic", "both"],
+                   help="both: the same scenario on each plant, into OUT/mujoco and "
+                        "OUT/analytic, with OUT/compare.png and one OUT/run.rrd of both")
     r.add_argument("--duration", type=_positive_float("--duration"), help="seconds")
     r.add_argument("--dt", type=_positive_float("--dt"), help="control step, seconds")
     r.add_argument("--seed", type=_seed)
@@ -168,6 +170,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
                    help="write run.rrd (default on)")
     r.add_argument("--video", action="store_true", help="write video.mp4 (mujoco plant)")
+    r.add_argument("--figure-format", default="png", metavar="FORMATS",
+                   help="formats of figure.png (compare.png with --plant both): a subset of "
+                        "png,svg,pdf, or none (default png)")
     r.add_argument("--strict", action="store_true", help="exit 1 if the run diverges")
     add_full_rate(r)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -192,14 +197,19 @@ def _parser() -> argparse.ArgumentParser:
     pp.add_argument("--jobs", type=positive_int("--jobs", MAX_JOBS),
                     help="local worker processes (default: all cores; ignored with "
                     "--scheduler)")
-    pp.add_argument("--config", help="scenario TOML applied to every run (e.g. a [robot] table)")
+    pp.add_argument("--config", help="scenario TOML applied to every run (e.g. a [robot] "
+                    "table); a table that names a trajectory, controller or disturbance, or a "
+                    "plant or duration, is that axis' only value")
     for flag, registry in (("--trajectories", TRAJECTORIES), ("--controllers", CONTROLLERS),
                            ("--disturbances", DISTURBANCES)):
         # The default is read when the command runs: an installed package's names are tagged
         # only once imported.
-        pp.add_argument(flag, help=f"a subset of {','.join(registry.names())} (default: those "
-                        f"tagged 'paper', {','.join(_declared_paper(registry))})")
-    pp.add_argument("--plants", default="mujoco,analytic", help="a subset of mujoco,analytic")
+        extra = " and PATH.csv files" if flag == "--trajectories" else ""
+        pp.add_argument(flag, help=f"a subset of {','.join(registry.names())}{extra} (default: "
+                        f"those tagged 'paper', {','.join(_declared_paper(registry))})")
+    pp.add_argument("--plants", help="a subset of mujoco,analytic (default both)")
+    pp.add_argument("--figure-format", default="png", metavar="FORMATS",
+                    help="formats of the figures: a subset of png,svg,pdf (default png)")
     from wmr_mj.readings import NAMES as READING_NAMES
 
     pp.add_argument("--readings", default=",".join(READING_NAMES),
@@ -281,6 +291,8 @@ def _sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=False,
                    help="write each run's run.rrd (default off: sweeps stay light)")
     add_full_rate(p)
+    p.add_argument("--figure-format", default="png", metavar="FORMATS",
+                   help="formats of sweep.png: a subset of png,svg,pdf (default png)")
     _batch_arguments(p)
 
 
@@ -296,29 +308,59 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
     return parse_overrides(items, "--set")
 
 
+def figure_formats(text: str, flag: str = "--figure-format") -> tuple[str, ...]:
+    """--figure-format: () for none, else a subset of png,svg,pdf."""
+    from wmr_mj.outputs.figure_style import parse_formats
+
+    return () if text.strip().lower() == "none" else parse_formats(text, flag)
+
+
 def _cmd_run(a: argparse.Namespace) -> int:
     from wmr_mj.runner import run_scenario
     from wmr_mj.scenario import label, resolve
 
+    figures = figure_formats(a.figure_format)
+    both = a.plant == "both"
     over = {"trajectory.name": a.trajectory, "controller.name": a.controller,
-            "disturbance.name": a.disturbance, "plant": a.plant, "duration": a.duration,
-            "dt": a.dt, "seed": a.seed}
+            "disturbance.name": a.disturbance, "plant": None if both else a.plant,
+            "duration": a.duration, "dt": a.dt, "seed": a.seed}
     over.update(_parse_set(a.set))
     if a.full_rate:
         over.update(FULL_RATE)
     sc = resolve(a.config, over)
-    out = Path(a.out) if a.out else DEFAULT_OUT / f"run-{label(sc)}"
+    name = label({**sc, "plant": "both"}) if both else label(sc)
+    out = Path(a.out) if a.out else DEFAULT_OUT / f"run-{name}"
     check_out_dir(out, files=RUN_FILES)
-    if a.video and sc["plant"] != "mujoco":
-        raise InputError("--video", True, "only with --plant mujoco")
+    if a.video and sc["plant"] != "mujoco" and not both:
+        raise InputError("--video", True, "only with --plant mujoco (or both)")
     if a.video:
         require_offscreen_rendering()  # before the run, not after it
-    res = run_scenario(sc, out, rerun=a.rerun, video=a.video)
+    if both:
+        return _run_both(a, sc, out, figures)
+    res = run_scenario(sc, out, rerun=a.rerun, video=a.video, figures=figures)
     print(result_line(label(sc), res, out))
     status = res["status"]
     if status == "interrupted":
         return 130
     return 1 if (a.strict and status != "ok") else 0
+
+
+def _run_both(a: argparse.Namespace, sc: dict[str, Any], out: Path,
+              figures: tuple[str, ...]) -> int:
+    from wmr_mj.both_plants import run_both
+    from wmr_mj.scenario import label
+
+    outcomes = run_both(sc, out, rerun=a.rerun, video=a.video, figures=figures)
+    for plant, o in outcomes.items():
+        print(result_line(label(o.result["scenario"]), o.result, out / plant))
+    statuses = [o.result["status"] for o in outcomes.values()]
+    if "interrupted" in statuses:
+        return 130
+    made = [f"{out / f'compare.{fmt}'}" for fmt in figures]
+    if a.rerun:
+        made.append(str(out / "run.rrd"))
+    print(f"both plants: {', '.join(made + [str(out / 'compare.json')])}")
+    return 1 if (a.strict and any(s != "ok" for s in statuses)) else 0
 
 
 def result_line(name: str, res: dict[str, Any], out: Path) -> str:
@@ -391,24 +433,20 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     from wmr_mj import readings as rd
     from wmr_mj.engine import Stats, close_backend, default_jobs, open_backend
     from wmr_mj.environment.registry import make_environment
+    from wmr_mj.outputs.figure_style import parse_formats
     from wmr_mj.outputs.report import write_report, write_summary_csv
+    from wmr_mj.paper_axes import check_honoured, paper_axes
     from wmr_mj.progress import Progress
-    from wmr_mj.registry import CONTROLLERS, DISTURBANCES, TRAJECTORIES
     from wmr_mj.scenario import label
 
-    duration = a.duration or (QUICK if a.quick else 360.0)
+    figures = parse_formats(a.figure_format)
+    ax = paper_axes(a.config, {"trajectories": a.trajectories, "controllers": a.controllers,
+                               "disturbances": a.disturbances, "plants": a.plants},
+                    a.duration, a.quick, QUICK, batch.PLANTS)
+    duration, trajectories, controllers, disturbances, plants = (
+        ax.duration, ax.trajectories, ax.controllers, ax.disturbances, ax.plants)
     out = Path(a.out) if a.out else DEFAULT_OUT / ("paper-quick" if a.quick else "paper")
     check_out_dir(out, files=("summary.csv", "readings.csv", "report.md", "paper.rrd"))
-
-    def named(flag: str, text: str | None, registry: Any) -> list[str]:
-        if text is None:
-            return list(registry.names(tag="paper"))
-        return _subset(flag, text, registry.names())
-
-    trajectories = named("--trajectories", a.trajectories, TRAJECTORIES)
-    controllers = named("--controllers", a.controllers, CONTROLLERS)
-    disturbances = named("--disturbances", a.disturbances, DISTURBANCES)
-    plants = _subset("--plants", a.plants, batch.PLANTS)
     names = [] if a.readings.strip() == "none" else _subset("--readings", a.readings, rd.NAMES)
     # Readings of the claim under the paper's disturbance: run only where the matrix has it.
     names = names if "paper" in disturbances else []
@@ -420,6 +458,7 @@ def _cmd_paper(a: argparse.Namespace) -> int:
                          "allows more)")
     scenarios = batch.paper_matrix(duration, trajectories, controllers, disturbances, plants,
                                    base=a.config)
+    check_honoured(a.config, scenarios)  # every key of the file kept, or one line
     extra = rd.readings_matrix(duration, trajectories, names, plants, base=a.config)
     if a.full_rate:
         for sc in [*scenarios, *(sc for _, sc in extra)]:
@@ -455,7 +494,7 @@ def _cmd_paper(a: argparse.Namespace) -> int:
             obstacles[sc["trajectory"]["name"]] = env.obstacle_dicts()
     print("wmr-mj paper: writing figures, report.md and paper.rrd", file=sys.stderr)
     write_report(out, rows, duration, {"wall_s": wall, "jobs": jobs}, obstacles,
-                 readings=reading_rows)
+                 readings=reading_rows, formats=figures)
     n_div = sum(r["status"] == "diverged" for r in rows)
     n_err = sum(r["status"] == "error" for r in every)
     print(f"{len(rows)} runs ({n_div} diverged, {n_err} failed) in {wall:.0f} s. Report: "
@@ -476,6 +515,9 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     metric = a.metric or (study.metric if study else sweep.DEFAULT_METRIC)
     if metric not in METRIC_KEYS:
         raise InputError("--metric", metric, f"one of {', '.join(METRIC_KEYS)}")
+    from wmr_mj.outputs.figure_style import parse_formats
+
+    formats = parse_formats(a.figure_format)
     # Counted from the text of the axes, before any range is expanded or scenario resolved.
     params = [sweep.parse_param(item, a.max_runs) for item in a.param]
     study_axes = [sweep.parse_param(x, a.max_runs) for x in study.axes] if study else []
@@ -484,7 +526,7 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     out = Path(a.out) if a.out else (
         sweep.DEFAULT_OUT.with_name(f"{sweep.DEFAULT_OUT.name}-{study.name}") if study
         else sweep.DEFAULT_OUT)
-    check_out_dir(out, files=("sweep.csv", "sweep.png", "study.md"))
+    check_out_dir(out, files=("sweep.csv", "sweep.png", "sweep.svg", "sweep.pdf", "study.md"))
     base = {**(study.base if study else {}), **(FULL_RATE if a.full_rate else {})}
     tasks = sweep.plan_grid(axes, a.config, base, a.repeats)
     n_comb = len(tasks) // a.repeats
@@ -506,7 +548,7 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
         close_backend(backend)
     wall = time.perf_counter() - t0
     sweep.write_csv(out / "sweep.csv", axes, rows)
-    sweep.plot_sweep(out / "sweep.png", axes, rows, metric)
+    sweep.plot_sweep(out / "sweep.png", axes, rows, metric, formats=formats)
     extra = ""
     if study is not None:
         path = study.write_report(out, axes, tasks, rows, wall, stats)

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -26,7 +27,15 @@ from wmr_mj.divergence import (
 from wmr_mj.errors import OutputError
 from wmr_mj.loop import LoopResult, run_loop
 from wmr_mj.metrics import compute_metrics, route_metrics
-from wmr_mj.outputs.completeness import METRICS, RECORDING, SCENARIO, TIMESERIES, VIDEO, seal
+from wmr_mj.outputs.completeness import (
+    FIGURE,
+    METRICS,
+    RECORDING,
+    SCENARIO,
+    TIMESERIES,
+    VIDEO,
+    seal,
+)
 from wmr_mj.outputs.files import (
     atomic_savez,
     atomic_write_json,
@@ -157,19 +166,22 @@ class Outcome:
 
 
 def run_scenario(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
-                 video: bool = False, progress: bool | None = None) -> dict[str, Any]:
-    """Run one resolved scenario; write its files into `out` (None: write nothing).
+                 video: bool = False, progress: bool | None = None,
+                 figures: Sequence[str] = ()) -> dict[str, Any]:
+    """Run one resolved scenario; write its files into `out` (None: write nothing); `figures`:
+    the formats of its figure.png (none by default: `paper` and `sweep` draw their own).
 
     `out` is held for the whole run (outputs/folder.py: a second live writer is refused with an
     InputError) and first cleared of every output of an earlier run. An OSError while writing
     is an OutputError; metrics.json, written last, lists every file with its sha256
     (outputs/completeness.py)."""
-    return execute(sc, out, rerun=rerun, video=video, progress=progress).result
+    return execute(sc, out, rerun=rerun, video=video, progress=progress,
+                   figures=figures).result
 
 
 def execute(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
             video: bool = False, progress: bool | None = None, controller: Any = None,
-            keep: bool = False) -> Outcome:
+            keep: bool = False, figures: Sequence[str] = ()) -> Outcome:
     """As run_scenario, with `controller` (an object) in place of the one the scenario names,
     returning the Outcome. With `keep` it holds the full-rate arrays; without, they are let go
     while the files are written (a 360 s run's peak memory)."""
@@ -192,7 +204,8 @@ def execute(sc: dict[str, Any], out: str | Path | None, *, rerun: bool = True,
     with FolderLock(out):
         clear_run_files(out)
         outcome = _simulate(sc, parts, video=video, progress=progress)
-        write_run(Path(out), outcome, rerun=rerun, video=video, keep=keep, progress=progress)
+        write_run(Path(out), outcome, rerun=rerun, video=video, keep=keep, progress=progress,
+                  figures=figures)
         return outcome
 
 
@@ -271,12 +284,23 @@ def _simulate(sc: dict[str, Any], parts: RunParts, *, video: bool, progress: boo
     return Outcome(result, ts, parts, frames, res, laser.record() if laser is not None else None)
 
 
+def run_meta(result: dict[str, Any]) -> dict[str, Any]:
+    """What a figure or recording names a run by, from its result (metrics.json's document)."""
+    sc = result["scenario"]
+    return {"trajectory": Path(sc["trajectory"]["name"]).stem,
+            "controller": sc["controller"]["name"],
+            "disturbance": sc["disturbance"]["name"], "plant": sc["plant"],
+            "status": result["status"], "diverged_at": result["diverged_at"],
+            "reason": result.get("reason"), "duration": float(sc["duration"])}
+
+
 def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = False,
               keep: bool = True, row_dt: float | None = None,
-              progress: bool | None = None) -> None:
+              progress: bool | None = None, figures: Sequence[str] = ()) -> None:
     """Write a run's files into `out` (held and cleared by the caller) as `wmr-mj run` does:
-    scenario.toml, timeseries.npz (rows at about output.timeseries_hz), run.rrd (`rerun`),
-    video.mp4 (`video`, from the outcome's frames and plant), metrics.json last. `row_dt`: the
+    scenario.toml, timeseries.npz (rows at about output.timeseries_hz), figure.png (and .svg,
+    .pdf: the `figures` formats, drawn from the written rows), run.rrd (`rerun`), video.mp4
+    (`video`, from the outcome's frames and plant), metrics.json last. `row_dt`: the
     spacing of the outcome's rows (s), the control step unless given (a run read back from its
     files). Without `keep` the outcome's full-rate arrays are let go once written. `progress`:
     the video's progress bar (default: on a terminal). The result's timing gains `total_wall_s`
@@ -304,17 +328,23 @@ def write_run(out: Path, outcome: Outcome, *, rerun: bool = True, video: bool = 
     # writing them.
     files[TIMESERIES] = atomic_savez(out / TIMESERIES, compress=result["status"] != "ok",
                                      **written)
+    meta = run_meta(result)
+    if outcome.laser is not None:
+        meta["laser"] = outcome.laser
+    env = parts.environment if parts is not None else _environment(sc)
+    if figures:
+        from wmr_mj.outputs.figures import figure_single_run
+
+        for path in figure_single_run(out / FIGURE, meta, written, formats=figures,
+                                      obstacles=env.obstacle_dicts() if env is not None else ()):
+            try:
+                files[path.name] = file_digest(path)
+            except OSError as e:
+                raise OutputError.from_os(path, e, action="read back") from None
     del written
     if rerun:
         from wmr_mj.outputs.recording import RUN_RATES, record_runs
 
-        env = parts.environment if parts is not None else _environment(sc)
-        meta = {"trajectory": Path(sc["trajectory"]["name"]).stem,
-                "controller": sc["controller"]["name"],
-                "disturbance": sc["disturbance"]["name"], "plant": sc["plant"],
-                "status": result["status"], "diverged_at": result["diverged_at"]}
-        if outcome.laser is not None:
-            meta["laser"] = outcome.laser
         # The recording's rows at its finest rate (the robot's pose), float64 from the log in
         # memory: record_runs then scans 18k rows, not 360k, for the valid end (~25 ms: the
         # log's columns are interleaved, so each scan of the full log reads the whole buffer).
@@ -383,11 +413,11 @@ def whole_path(reference: Any, samples: int = 4001) -> np.ndarray:
 
 
 def save_run(out: str | Path, outcome: Outcome, *, rerun: bool = True,
-             row_dt: float | None = None) -> None:
+             row_dt: float | None = None, figures: Sequence[str] = ()) -> None:
     """Write `outcome` into `out` as a run's folder (held, cleared, then written: write_run)."""
     with FolderLock(out):
         clear_run_files(out)
-        write_run(Path(out), outcome, rerun=rerun, keep=True, row_dt=row_dt)
+        write_run(Path(out), outcome, rerun=rerun, keep=True, row_dt=row_dt, figures=figures)
 
 
 def _environment(sc: dict[str, Any]) -> Any:

@@ -36,6 +36,11 @@ SCENARIO = "scenario.toml"
 TIMESERIES = "timeseries.npz"
 RECORDING = "run.rrd"
 VIDEO = "video.mp4"
+# The figure of a run (`wmr-mj run`; .svg and .pdf beside it with --figure-format).
+FIGURE = "figure.png"
+FIGURE_FILES = ("figure.png", "figure.svg", "figure.pdf")
+# What `run --plant both` writes beside its two run folders (wmr_mj/both_plants.py), run.rrd too.
+COMPARE_FILES = ("compare.json", "compare.png", "compare.svg", "compare.pdf")
 # The series every timeseries.npz holds (runner.timeseries, plus the row spacing).
 TIMESERIES_KEYS = ("t", "ref", "p", "pose", "wheel_speed", "torque", "disturbance", "estimate",
                    "inertia", "dt", "stride")
@@ -123,6 +128,12 @@ def _check_parses(path: Path) -> None:
             if head != b"RRF2" or b"RRF2FOOT" not in tail:
                 raise Incomplete(f"{name}: not a complete rerun recording (header or footer "
                                  "missing)")
+        elif name.endswith((".png", ".pdf", ".svg")):
+            with open(path, "rb") as f:
+                head = f.read(256)
+            magic = {".png": b"\x89PNG", ".pdf": b"%PDF"}.get(path.suffix)
+            if (head[:4] != magic) if magic else (b"<svg" not in head and b"<?xml" not in head):
+                raise Incomplete(f"{name}: not a {path.suffix[1:].upper()} file")
         elif name.endswith(".mp4"):
             with open(path, "rb") as f:
                 if f.read(8)[4:] != b"ftyp":

@@ -28,6 +28,8 @@ from types import TracebackType
 
 from wmr_mj.errors import InputError, OutputError
 from wmr_mj.outputs.completeness import (
+    COMPARE_FILES,
+    FIGURE_FILES,
     METRICS,
     RECORDING,
     SCENARIO,
@@ -39,9 +41,11 @@ from wmr_mj.outputs.completeness import (
 from wmr_mj.outputs.files import TMP_MARK, make_dir
 
 LOCK_NAME = ".wmr-mj.lock"
-# Every file a run may write (the runner's outputs). A run that died before writing its
-# metrics.json leaves no list of its files, so these names are removed in any case.
-RUN_FILES = (METRICS, SCENARIO, TIMESERIES, RECORDING, VIDEO)
+# Every file a run may write (the runner's outputs, and those of a comparison of the two plants).
+# A run that died before writing its metrics.json leaves no list of its files, so these names are
+# removed in any case.
+# compare.json second: like metrics.json, it vouches for files removed after it.
+RUN_FILES = (METRICS, *COMPARE_FILES, SCENARIO, TIMESERIES, RECORDING, VIDEO, *FIGURE_FILES)
 _TEMP = re.compile(r"\..+" + re.escape(TMP_MARK) + r"\d+(\.[A-Za-z0-9]+)?")
 
 # Folders this process holds: resolved path -> [fd, count].

@@ -1,8 +1,8 @@
 """Rerun recordings (rerun-sdk 0.41) of one or many runs, for side-by-side replay.
 
-One .rrd holds every run passed in (one for `wmr-mj run`, all 36 for `wmr-mj paper`), plus a
-default blueprint: per trajectory and disturbance a tab with a top view of the world and the track
-errors beside it.
+One .rrd holds every run passed in (one for `wmr-mj run`, both plants for `wmr-mj run --plant
+both`, all 36 for `wmr-mj paper`), plus a default blueprint: per trajectory and disturbance a tab
+with a top view of the world and the track errors beside it, every run of the tab overlaid.
 
 Entity layout (all time-varying data on the duration timeline `sim_time`, simulated seconds):
 
@@ -484,8 +484,12 @@ def _bounds(logs: Sequence[Mapping[str, np.ndarray]],
 
 
 def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[str, np.ndarray]],
-                    obstacles: Obstacles | Mapping[str, Obstacles] | None = None) -> Any:
-    """The default blueprint: a tab per (trajectory, disturbance), world top view | error plots."""
+                    obstacles: Obstacles | Mapping[str, Obstacles] | None = None,
+                    detail: bool = False) -> Any:
+    """The default blueprint: a tab per (trajectory, disturbance), world top view | error plots.
+    Every run of a tab is overlaid in its views, whatever its plant (the plants' colours differ:
+    the analytic one is lighter). `detail` adds views of the wheel torques and of the injected
+    disturbance with the AFC estimate (one scenario on both plants)."""
     import rerun.blueprint as rrb
 
     groups_ob = _obstacle_groups(obstacles)
@@ -530,6 +534,17 @@ def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[s
             for series, title in (("err_x", "x error (m)"), ("err_y", "y error (m)"),
                                   ("err_pos", "position error (m)"))
         ]
+        if detail:
+            plots += [
+                rrb.TimeSeriesView(
+                    name=f"{traj} / {dist}: {title}", origin="plots",
+                    contents=[f"+ {plots_path(metas[i])}/{series}/**" for i in members
+                              for series in keys],
+                    plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True))
+                for keys, title in ((("torque",), "wheel torques (N·m)"),
+                                    (("disturbance", "estimate"),
+                                     "injected disturbance and AFC estimate (N·m)"))
+            ]
         tabs.append(rrb.Horizontal(world, rrb.Vertical(*plots), column_shares=[3, 2],
                                    name=f"{traj} / {dist}"))
     root = tabs[0] if len(tabs) == 1 else rrb.Tabs(*tabs)
@@ -541,7 +556,7 @@ def build_blueprint(metas: Sequence[Mapping[str, Any]], logs: Sequence[Mapping[s
 def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
                 obstacles: Obstacles | Mapping[str, Obstacles] | None = None,
                 decimate_to_hz: Rates | float | None = RUN_RATES, *, robot_width: float = 0.3,
-                recording_name: str | None = None) -> dict[str, Any]:
+                recording_name: str | None = None, detail: bool = False) -> dict[str, Any]:
     """Write one .rrd holding every run in `runs` ((meta, log) pairs), with a default blueprint.
 
     `obstacles` are drawn once under world/environment (dicts of type "cylinder" or "box", see the
@@ -550,7 +565,8 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
     `decimate_to_hz` is the `Rates` of its temporal entities (RUN_RATES by default), or one rate
     for all (None or 0 keeps every sample): each entity holds the rows `recorded_indices` selects
     for its kind's rate, a strided slice, ceil(N / stride) rows for N valid samples.
-    `robot_width` is the drawn width of the footprint (m), which reaches from A to P.
+    `robot_width` is the drawn width of the footprint (m), which reaches from A to P. `detail`:
+    the blueprint's torque and disturbance views (build_blueprint).
     The file appears atomically, complete with its footer, or not at all; an OSError while
     writing it is an OutputError. Returns the file's size and sha256 (`files.digest`).
     """
@@ -574,7 +590,8 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
     stream = rr.binary_stream(rec)
     try:
         if runs:
-            rr.send_blueprint(build_blueprint(metas, logs, obstacles), make_active=True,
+            rr.send_blueprint(build_blueprint(metas, logs, obstacles, detail=detail),
+                              make_active=True,
                               make_default=True, recording=rec)
         rec.send_recording_name(recording_name or Path(path).stem)
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, strict=True)

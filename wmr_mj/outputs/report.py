@@ -250,10 +250,21 @@ def _paths_line(rows: Sequence[dict[str, Any]], duration: float) -> list[str]:
             + ".", ""]
 
 
+def _reason(run_dir: Path) -> str | None:
+    """Why a run stopped, from its metrics.json (for the figures' key)."""
+    from wmr_mj.outputs.completeness import Incomplete, read_metrics
+
+    try:
+        return read_metrics(run_dir).get("reason")
+    except Incomplete:
+        return None
+
+
 def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
                  timing: dict[str, float], obstacles: dict[str, list[dict[str, Any]]],
-                 readings: Sequence[dict[str, Any]] = ()) -> dict[str, float]:
-    """Figures, paper.rrd and report.md from the run folders under `out`.
+                 readings: Sequence[dict[str, Any]] = (),
+                 formats: Sequence[str] = ("png",)) -> dict[str, float]:
+    """Figures (in each of `formats`), paper.rrd and report.md from the run folders under `out`.
 
     A run's series are drawn only from a timeseries.npz that matches its metrics.json's sha256;
     a folder damaged since its row was read is left out of the figures and of paper.rrd.
@@ -282,7 +293,9 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
             continue
         logs[key] = log
         runs.append(({"trajectory": key[0], "controller": key[1], "disturbance": key[2],
-                      "plant": key[3], "status": r["status"], "diverged_at": r["diverged_at"]},
+                      "plant": key[3], "status": r["status"], "diverged_at": r["diverged_at"],
+                      "reason": _reason(run_dir) if r["status"] == "diverged" else None,
+                      "duration": duration},
                      log))
     spent["load_s"] = time.perf_counter() - t0 - spent["import_s"]
     trajectories = list(dict.fromkeys(r["trajectory"] for r in rows))
@@ -297,15 +310,16 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], duration: float,
             if not sel:
                 continue
             name = f"{traj}-{dist}.png"
-            title = (f"{traj} path, disturbance {dist}: reference and actual paths of P, x and y "
-                     f"track errors")
+            title = (f"{traj} path, disturbance {dist}: reference and actual paths of P, x, y "
+                     f"and heading errors")
             drawings.append((figdir / name, sel, title, obstacles.get(traj, ())))
             figures.append((traj, dist, f"figures/{name}"))
     t1 = time.perf_counter()
     # One after another in this process: drawn by a pool of fresh processes they took longer
     # (each worker pays matplotlib's imports and its first figure's font set-up).
     for path, sel, title, obs in drawings:
-        figure_paths_and_errors(path, sel, title, obstacles=obs)
+        figure_paths_and_errors(path, sel, title, obstacles=obs, formats=formats,
+                                duration=duration)
     spent["figures_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     compared = [(meta, {k: log[k] for k in PAPER_RRD_KEYS if k in log}) for meta, log in runs]

@@ -104,24 +104,23 @@ def _lines(axes: Sequence[Axis], rows: Sequence[dict[str, Any]], metric: str) ->
 
 
 def plot_sweep(path: str | Path, axes: Sequence[Axis], rows: Sequence[dict[str, Any]],
-               metric: str = DEFAULT_METRIC) -> None:
+               metric: str = DEFAULT_METRIC, formats: Sequence[str] = ("png",)) -> None:
     """sweep.png: `metric` against the first swept key, one line per combination of the others.
 
     Diverged runs are drawn as crosses along the top edge, one row per line: the metric of a run
     cut short by its divergence covers only its first steps and would read as a small error.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from wmr_mj.outputs.files import atomic_path
+    from wmr_mj.outputs.figure_style import save_figure
+    from wmr_mj.units import axis_label
 
     xa, _ = plot_axes(axes)
     numeric_x = all(_is_number(v) for v in xa.values)
     # keyed by the written value: a swept table or array is no dict key
     pos = {format_value(v): (float(v) if numeric_x else float(i))
            for i, v in enumerate(xa.values)}
-    fig = Figure(figsize=(9, 5.5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = Figure(figsize=(9, 5.5))
     ax = fig.add_subplot(1, 1, 1)
     lines = _lines(axes, rows, metric)
     all_y: list[float] = []
@@ -146,8 +145,8 @@ def plot_sweep(path: str | Path, axes: Sequence[Axis], rows: Sequence[dict[str, 
         ax.set_xlim(-0.5, len(xa.values) - 0.5)
     if all_y and _spans_decades(all_y) and min(all_y) > 0:
         ax.set_yscale("log")
-    ax.set_xlabel(xa.key)
-    ax.set_ylabel(metric)
+    ax.set_xlabel(axis_label(xa.key))
+    ax.set_ylabel(axis_label(metric))
     constants = [f"{a.key}={format_value(a.values[0])}" for a in axes if len(a.values) == 1]
     title = f"{metric} vs {xa.key}"
     if constants:
@@ -162,5 +161,4 @@ def plot_sweep(path: str | Path, axes: Sequence[Axis], rows: Sequence[dict[str, 
     if len(lines) > 1 or any(ln.diverged for ln in lines):
         ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp)
+    save_figure(fig, path, formats)
