@@ -37,18 +37,46 @@ def compile_loop(plant: Any, controller: Any, sensors: Any, ref: np.ndarray, dis
     sense = sensors.kernel() if hasattr(sensors, "kernel") else None
     if pk is None or sense is None or not _kernels_available():
         return None
-    from wmr_mj import kernels
-
     alg = algebraic(controller)
-    body, parts = bind(pk, sense, ck[0], ck[1], alg)
-    key = tuple(f"{getattr(f, '__module__', '')}.{getattr(f, '__qualname__', f)}"
-                for f in parts) + (alg,)
-    fn = kernels.compile_body(body, parts, key)
+    fn = _compiled_body(pk, sense, ck[0], ck[1], alg)
     steps = Steps(fn, plant, pk, controller, ck, sensors, ref, dist, buf, max_error, True)
     # Compile (or load the cache) now with a zero-step chunk: inside run_loop, whose handler
     # takes ValueError for a diverged run, a compile error would pass for one.
     steps(0, 0)
     return steps
+
+
+def compile_callback(plant: Any, controller: Any, sensors: Any, ref: np.ndarray,
+                     dist: np.ndarray, buf: np.ndarray, max_error: float) -> Steps | None:
+    """For a controller without a kernel (compile_loop gives None): the compiled steps that
+    call its step(obs, ref) back in Python once a step (wmr_mj/callback.py), every other part
+    compiled; None where the Python loop must run it (the plant or the sensor model has no
+    compiled kernel, the controller closes the algebraic AFC loop, WMR_MJ_NO_COMPILE=1, or the
+    kernels do not load). The same bits as the Python loop."""
+    if os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0") or algebraic(controller):
+        return None
+    make = getattr(plant, "kernel", None)
+    pk = make(True) if make is not None else None
+    sense = sensors.kernel() if hasattr(sensors, "kernel") else None
+    if pk is None or sense is None or not _kernels_available():
+        return None
+    from wmr_mj import kernels
+    from wmr_mj.callback import CallbackSteps
+
+    fn = _compiled_body(pk, sense, kernels.call_controller, None, False)
+    steps = CallbackSteps(fn, plant, pk, controller, sensors, ref, dist, buf, max_error)
+    steps(0, 0)  # as compile_loop's
+    return steps
+
+
+def _compiled_body(pk: Any, sense: Any, control: Any, resolve: Any, alg: bool) -> Any:
+    """The loop body bound to these kernels, compiled (or loaded from numba's cache)."""
+    from wmr_mj import kernels
+
+    body, parts = bind(pk, sense, control, resolve, alg)
+    key = tuple(f"{getattr(f, '__module__', '')}.{getattr(f, '__qualname__', f)}"
+                for f in parts) + (alg,)
+    return kernels.compile_body(body, parts, key)
 
 
 _AVAILABLE: list[bool] = []

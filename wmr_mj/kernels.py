@@ -22,9 +22,10 @@ from typing import Any
 import llvmlite.binding as llvm
 import mujoco
 import numba
+from llvmlite import ir
 from numba import literal_unroll
 from numba.core.registry import CPUDispatcher
-from numba.extending import overload, register_jitable
+from numba.extending import intrinsic, overload, register_jitable
 
 from wmr_mj.body import write_row
 from wmr_mj.jitable import marked
@@ -91,6 +92,30 @@ def _ov_write_row(buf, k, row):
             buf[j] = v
             j += 1
     return impl
+
+
+@intrinsic
+def _call_back(typingctx, address):
+    """Call the C function `int64 f(void)` at `address` (an integer): a callback into Python
+    (wmr_mj/callback.py), which takes the GIL the compiled body's caller holds."""
+    if not isinstance(address, numba.types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        fn = builder.inttoptr(args[0], ir.FunctionType(ir.IntType(64), []).as_pointer())
+        return builder.call(fn, [])
+
+    return numba.types.int64(address), codegen
+
+
+def call_controller(cc, cs, ob, ref, resp, x):
+    """The controller kernel of a controller without one (wmr_mj/callback.py): cc[0] is the
+    address of the callback that runs its step(obs, ref) and leaves its torques in cs and its
+    extras in x. A controller that raised stops the body here, before the step's row and plant
+    step; CallbackSteps raises its exception again."""
+    if _call_back(cc[0]) != 0:
+        raise RuntimeError("the controller raised")
+    return cs[0], cs[1]
 
 
 _REGISTERED: list[Callable] = []

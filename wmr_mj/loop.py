@@ -138,9 +138,15 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
         from wmr_mj.compiled_loop import compile_loop
 
         fast = compile_loop(plant, controller, sensors, ref, dist, buf, max_error)
-    compile_s = time.perf_counter() - t0 if fast is not None else 0.0
-    steps = fast if fast is not None else python_steps(plant, controller, sensors, ref, dist,
-                                                       buf, max_error)
+    # A controller without a kernel: its step() called back from the compiled body where the
+    # other components have theirs (still `compiled` False: the controller runs in Python).
+    back = None
+    if compiled and fast is None:
+        from wmr_mj.compiled_loop import compile_callback
+
+        back = compile_callback(plant, controller, sensors, ref, dist, buf, max_error)
+    compile_s = time.perf_counter() - t0 if fast is not None or back is not None else 0.0
+    steps = fast or back or python_steps(plant, controller, sensors, ref, dist, buf, max_error)
     status, reason, diverged_at = "ok", None, None
     dt = plant.dt
     if on_frame is None or frame_every <= 0:
