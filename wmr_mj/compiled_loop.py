@@ -16,12 +16,15 @@ roundabout's island uses 20 kB of its 14 MB arena (10 contacts at most).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from wmr_mj.body import Steps, algebraic, bind, controller_kernel
-from wmr_mj.schema import OBS, K  # noqa: F401  (the observation array's layout, its step slot)
+from wmr_mj.body import Steps, algebraic, bind, controller_kernel, too_far
+
+# OBS, K: the observation array's layout and its step slot, for callers.
+from wmr_mj.schema import DONE, OBS, ROW, UNHEALTHY, K  # noqa: F401
 
 
 def compile_loop(plant: Any, controller: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray,
@@ -97,3 +100,61 @@ def _kernels_available() -> bool:
         else:
             _AVAILABLE.append(True)
     return _AVAILABLE[0]
+
+
+def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray,
+                     max_error: float) -> Callable[[int, float, float], str | None] | None:
+    """For an environment handed its torques one step at a time (wmr_mj/gym_env.py): `step(k,
+    tau_r, tau_l)`, step k of the loop body compiled with these torques (stepper.given_torques:
+    plant step with dist[k], sensor model, health check, error bound against ref[k]), which
+    leaves the observation in `plant.obs` and gives None or why the run diverged there; None
+    where the plant or the sensor model has no compiled kernel, WMR_MJ_NO_COMPILE=1, or the
+    kernels do not load. The same bits as stepper.Stepper, the body run as Python.
+
+    Starts from the plant's current state; the plant's own (Python) observation array is left
+    as the steps leave it at each divergence and by `step.sync()`."""
+    if os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0"):
+        return None
+    make = getattr(plant, "kernel", None)
+    pk = make(True) if make is not None else None
+    sense = sensors.kernel() if hasattr(sensors, "kernel") else None
+    if pk is None or sense is None or not _kernels_available():
+        return None
+    from wmr_mj.stepper import given_torques
+
+    fn = _compiled_body(pk, sense, given_torques, None, False)
+    py = plant.kernel(False)
+    pk.obs[:] = py.obs
+    u = np.zeros(2)
+    noise = sensors.noise
+    # One log row, rewritten each step (the environment keeps no log): each call runs the
+    # body's steps 0..0 with its tables offset by -k, so that its row 0 is the tables' row k.
+    args = (pk.constants, pk.state, pk.obs, pk.response, sensors.constants, u, None,
+            np.full(4, np.nan), np.ascontiguousarray(ref, dtype=float),
+            np.ascontiguousarray(dist, dtype=float),
+            np.zeros((0, 4)) if noise is None else noise, np.full(ROW, np.nan),
+            float(max_error), np.zeros(1, dtype=np.int64))
+    fn(0, 0, 0, *args)  # compiles or loads the cache now, as compile_loop
+    # The compiled function's own entry point, past the dispatcher's type resolution: the
+    # arguments' types are these, every call.
+    found = fn.overloads.get(tuple(fn.typeof_pyval(a) for a in (0, 0, 0, *args)))
+    call = found.entry_point if found is not None else fn
+    torques, read, load = memoryview(u), pk.obs.tolist, plant.obs.load
+
+    def sync() -> None:
+        py.obs[:] = read()
+
+    def step(k: int, tau_r: float, tau_l: float) -> str | None:
+        torques[0] = tau_r
+        torques[1] = tau_l
+        code = call(0, 1, -k, *args)
+        load(read())
+        if code == DONE:
+            return None
+        sync()  # the plant's health() reads its own observation
+        if code == UNHEALTHY:
+            return plant.health() or "non-finite state"
+        return too_far(max_error)
+
+    step.sync = sync  # type: ignore[attr-defined]
+    return step

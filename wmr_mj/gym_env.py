@@ -6,9 +6,11 @@
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
 The scenario is built as a run builds it (wmr_mj.build: plant, reference table, disturbance
-table, sensor model) and stepped as the Python loop steps it (wmr_mj/loop.py), one control step
-per `step`: the action's torques and the step's disturbance to the plant, the sensor model, the
-plant's health check and the tracking-error bound. So a controller driven through `step` from the
+table, sensor model) and stepped as a run steps it (wmr_mj/loop.py), one control step per
+`step`: the action's torques and the step's disturbance to the plant, the sensor model, the
+plant's health check and the tracking-error bound, as one compiled call of the loop body where
+the plant and sensors have compiled kernels (compiled_loop.compile_one_step), through their
+Python methods otherwise (the same bits). So a controller driven through `step` from the
 observation and reference in `info` makes the same run, to the bit, as `wmr-mj run` with that
 controller (tests/test_gym_env.py). docs/api.md ("Gymnasium") documents the arguments, spaces,
 reward and episode ends.
@@ -33,6 +35,7 @@ except ImportError as e:  # the extra is not installed
     raise ImportError(f"wmr_mj.gym_env needs gymnasium: pip install 'wmr-mj[gym]' ({e})") from e
 
 from wmr_mj.build import build, initial_state
+from wmr_mj.compiled_loop import compile_one_step
 from wmr_mj.divergence import explained, friction_note, plant_friction_bound
 from wmr_mj.errors import MAX_MAGNITUDE, MAX_SEED, InputError, is_number
 from wmr_mj.loop import step_time, too_far
@@ -144,6 +147,7 @@ class TrackingEnv(gymnasium.Env):
         self._seeded = False
         self.episode_seed: int | None = None
         self._step: Any = _outside  # the episode's stepper (_episode), made by reset
+        self._sync: Any = None  # the compiled stepper's sync, while an episode runs on one
 
     # --- episodes ---------------------------------------------------------------------------
 
@@ -191,6 +195,9 @@ class TrackingEnv(gymnasium.Env):
         """Leave the plant's stepping block (the process's own MuJoCo warning handler is back)
         and refuse steps until the next reset."""
         self._step = _outside
+        if self._sync is not None:  # the plant's own observation array, as the episode left it
+            self._sync()
+            self._sync = None
         stepping, self._stepping = self._stepping, None
         if stepping is not None:
             stepping.__exit__(None, None, None)
@@ -238,6 +245,11 @@ def _episode(env: TrackingEnv) -> tuple[Any, np.ndarray, Reading, list[float]]:
     half_r, r2b, d = env._half_r, env._r2b, env._d
     ended = env._ended
     read, new, array, ndarray = _read, _new_reading, np.array, np.ndarray
+    # The plant step, sensor model, health check and error bound as one compiled call of the
+    # loop body where the plant and sensors have compiled kernels (the same bits); else the
+    # plant's and the sensors' own Python methods below.
+    fast = compile_one_step(plant, sensors, ref_table, dist_table, max_error)
+    env._sync = fast.sync if fast is not None else None
     k = c0 = 0
     refs: list[list[float]] = []
     dists: list[list[float]] = []
@@ -250,7 +262,7 @@ def _episode(env: TrackingEnv) -> tuple[Any, np.ndarray, Reading, list[float]]:
         c0 = k0
         refs = ref_table[k0:k1].tolist()
         dists = dist_table[k0:k1].tolist()
-        if apply is not None:
+        if apply is not None and fast is None:
             noise = sensors.chunk(k0, k1) or [None] * (k1 - k0)
 
     def observe(ref: list[float]) -> tuple[np.ndarray, float]:
@@ -290,16 +302,19 @@ def _episode(env: TrackingEnv) -> tuple[Any, np.ndarray, Reading, list[float]]:
             i = 0
         rk = refs[i]
         dr, dl = dists[i]
-        try:
-            step_plant(tr, tl, dr, dl)
-            if apply is not None:
-                apply(o, noise[i])
-            why = health()
-            if why is None and not (abs(rk[0] - o.px) <= max_error
-                                    and abs(rk[1] - o.py) <= max_error):
-                why = too_far(max_error)
-        except (ArithmeticError, ValueError) as e:  # as run_loop: a state gone non-finite
-            why = f"non-finite state ({e})"
+        if fast is not None:
+            why = fast(k, tr, tl)
+        else:
+            try:
+                step_plant(tr, tl, dr, dl)
+                if apply is not None:
+                    apply(o, noise[i])
+                why = health()
+                if why is None and not (abs(rk[0] - o.px) <= max_error
+                                        and abs(rk[1] - o.py) <= max_error):
+                    why = too_far(max_error)
+            except (ArithmeticError, ValueError) as e:  # as run_loop: a state gone non-finite
+                why = f"non-finite state ({e})"
         k += 1
         if i + 1 < len(refs):
             ref = refs[i + 1]
