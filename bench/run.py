@@ -65,7 +65,8 @@ a neighbour's burst of load slows both sides of a ratio alike.
    PD-AFC (compiled) and the bare loop, on the bench scenario (MuJoCo): `FastPD` below, written
    to the kernel contract (docs/api.md) in this file, compiled (its compilation, once per
    process, not timed: reported as `contract_compile_s`); and `PlainP`, a trivial controller
-   with only reset() and step(obs, ref), in the Python loop.
+   with only reset() and step(obs, ref), called back from the compiled loop body
+   (wmr_mj/callback.py; run_loop's default for such a controller).
 
     .venv/bin/python bench/run.py --only gym    # one figure; the others in --out are kept
     .venv/bin/python bench/run.py --only loop,controllers --rounds 5
@@ -334,7 +335,8 @@ def measure_gym(rounds: int, steps: int) -> dict[str, Any]:
 # --- 11: controllers of one's own --------------------------------------------------------------
 
 class PlainP:
-    """A trivial controller of one's own: reset() and step(obs, ref) only (the Python loop)."""
+    """A trivial controller of one's own: reset() and step(obs, ref) only (called back from the
+    compiled body)."""
 
     def reset(self) -> None:
         pass
@@ -386,8 +388,9 @@ def measure_controllers(rounds: int, steps: int) -> dict[str, Any]:
         cost["python"].append(_loop_cost(mj, steps, controller=plain)[0])
     out: dict[str, Any] = {
         "what": f"{rounds} interleaved rounds of {steps} steps on MuJoCo (bench scenario): bare "
-                "mj_step, PD-AFC compiled, FastPD (kernel contract) compiled, PlainP in the "
-                "Python loop; CPU time of this thread; medians of the per-round ratios",
+                "mj_step, PD-AFC compiled, FastPD (kernel contract) compiled, PlainP called "
+                "back from the compiled body; CPU time of this thread; medians of the per-round "
+                "ratios",
         "rounds": rounds, "steps": steps, "contract_compile_s": compile_s,
     }
     for key in ("bare", "builtin", "contract", "python"):
@@ -828,7 +831,7 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
              f"compiled in {con['contract_compile_s']:.1f} s"),
             ("plain Python P / bare mj_step", "python_controller_over_mj_step",
              con["python_controller_over_mj_step"], f"{con['python_us_per_step']:.2f} us{bare}"
-             "; the Python loop"),
+             "; called back from the compiled body"),
         ]
     return rows
 
