@@ -16,6 +16,7 @@ roundabout's island uses 20 kB of its 14 MB arena (10 contacts at most).
 from __future__ import annotations
 
 import os
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -72,14 +73,17 @@ def compile_callback(plant: Any, controller: Any, sensors: Any, ref: np.ndarray,
     return steps
 
 
-def _compiled_body(pk: Any, sense: Any, control: Any, resolve: Any, alg: bool) -> Any:
-    """The loop body bound to these kernels, compiled (or loaded from numba's cache)."""
+def _compiled_body(pk: Any, sense: Any, control: Any, resolve: Any, alg: bool,
+                   one_step: bool = False) -> Any:
+    """The loop body bound to these kernels, compiled (or loaded from numba's cache); with
+    `one_step`, kernels.one_step around it."""
     from wmr_mj import kernels
 
     body, parts = bind(pk, sense, control, resolve, alg)
     key = tuple(f"{getattr(f, '__module__', '')}.{getattr(f, '__qualname__', f)}"
                 for f in parts) + (alg,)
-    return kernels.compile_body(body, parts, key)
+    fn = kernels.compile_body(body, parts, key)
+    return kernels.compile_one_step(fn, parts, key) if one_step else fn
 
 
 _AVAILABLE: list[bool] = []
@@ -120,9 +124,10 @@ def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray
     sense = sensors.kernel() if hasattr(sensors, "kernel") else None
     if pk is None or sense is None or not _kernels_available():
         return None
+    from wmr_mj import kernels
     from wmr_mj.stepper import given_torques
 
-    fn = _compiled_body(pk, sense, given_torques, None, False)
+    one = _compiled_body(pk, sense, given_torques, None, False, one_step=True)
     py = plant.kernel(False)
     pk.obs[:] = py.obs
     u = np.zeros(2)
@@ -134,11 +139,14 @@ def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray
             np.ascontiguousarray(dist, dtype=float),
             np.zeros((0, 4)) if noise is None else noise, np.full(ROW, np.nan),
             float(max_error), np.zeros(1, dtype=np.int64))
-    fn(0, 0, 0, *args)  # compiles or loads the cache now, as compile_loop
+    # The arguments unboxed once (kernels.hold), not at each call: converting them costs more
+    # than the step's own arithmetic. Released when `step` is dropped.
+    address, proto, buffer = kernels.hold(args)
+    one(0, 0, address, proto)  # compiles or loads the cache now, as compile_loop
     # The compiled function's own entry point, past the dispatcher's type resolution: the
     # arguments' types are these, every call.
-    found = fn.overloads.get(tuple(fn.typeof_pyval(a) for a in (0, 0, 0, *args)))
-    call = found.entry_point if found is not None else fn
+    found = one.overloads.get(tuple(one.typeof_pyval(a) for a in (0, 0, address, proto)))
+    call = found.entry_point if found is not None else one
     torques, read, load = memoryview(u), pk.obs.tolist, plant.obs.load
 
     def sync() -> None:
@@ -147,7 +155,7 @@ def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray
     def step(k: int, tau_r: float, tau_l: float) -> str | None:
         torques[0] = tau_r
         torques[1] = tau_l
-        code = call(0, 1, -k, *args)
+        code = call(k, 1, address, proto)
         load(read())
         if code == DONE:
             return None
@@ -157,4 +165,5 @@ def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray
         return too_far(max_error)
 
     step.sync = sync  # type: ignore[attr-defined]
+    weakref.finalize(step, kernels.release, address, proto, buffer)
     return step

@@ -118,6 +118,95 @@ def call_controller(cc, cs, ob, ref, resp, x):
     return cs[0], cs[1]
 
 
+# Arguments unboxed once: numba's call of a compiled function converts each argument from its
+# Python object (an array's costs an allocation), which for the loop body's arguments costs as
+# much as the step's own arithmetic. `hold` stores their compiled form once, in a buffer of the
+# caller's; a function compiled with `kept` reads them from there at each call.
+@intrinsic
+def _store(typingctx, address, value):
+    """value's compiled form stored at `address`, with a reference (freed by _drop)."""
+    def codegen(context, builder, signature, args):
+        ty = signature.args[1]
+        ptr = builder.inttoptr(args[0], context.get_value_type(ty).as_pointer())
+        context.nrt.incref(builder, ty, args[1])
+        builder.store(args[1], ptr)
+        return context.get_dummy_value()
+
+    return numba.types.none(address, value), codegen
+
+
+@intrinsic
+def kept(typingctx, address, proto):
+    """The value of type `proto` (a type passed as an argument) stored at `address` by
+    hold."""
+    ty = proto.instance_type
+
+    def codegen(context, builder, signature, args):
+        ptr = builder.inttoptr(args[0], context.get_value_type(ty).as_pointer())
+        value = builder.load(ptr)
+        context.nrt.incref(builder, ty, value)  # the caller's own reference, which it drops
+        return value
+
+    return ty(address, proto), codegen
+
+
+@intrinsic
+def _drop(typingctx, address, proto):
+    ty = proto.instance_type
+
+    def codegen(context, builder, signature, args):
+        ptr = builder.inttoptr(args[0], context.get_value_type(ty).as_pointer())
+        context.nrt.decref(builder, ty, builder.load(ptr))
+        return context.get_dummy_value()
+
+    return numba.types.none(address, proto), codegen
+
+
+@numba.njit(cache=True)
+def _hold(address, value):
+    _store(address, value)
+
+
+@numba.njit(cache=True)
+def _release(address, proto):
+    _drop(address, proto)
+
+
+def hold(value: tuple) -> tuple[int, Any, Any]:
+    """`value` (a tuple of the loop body's arguments) unboxed once: (its address, its numba type,
+    the buffer that holds it). The buffer keeps references to value's arrays until
+    `release(address, type)`; the caller keeps the buffer alive until then."""
+    import numpy as np
+    from numba.core.registry import cpu_target
+
+    proto = numba.typeof(value)
+    ctx = cpu_target.target_context
+    size = ctx.get_abi_sizeof(ctx.get_value_type(proto))
+    buffer = np.zeros(size // 8 + 1)  # float64: 8-byte aligned
+    address = int(buffer.ctypes.data)
+    _hold(address, value)
+    return address, proto, buffer
+
+
+def release(address: int, proto: Any, buffer: Any) -> None:
+    """The references `hold` took (`buffer` is passed only to be kept alive until now)."""
+    _release(address, proto)
+
+
+def one_step(k, steps, address, proto):
+    """Steps 0..steps-1 of `body` (bound by compile_one_step) on the arguments held at
+    `address`, with its tables offset by -k: step k of a run, its log row 0."""
+    return body(0, steps, -k, *kept(address, proto))  # noqa: F821 (bound per body)
+
+
+def compile_one_step(fn: Any, components: Sequence[Callable], key: tuple) -> Any:
+    """one_step compiled around the compiled loop body `fn` (compile_body's, of `components`
+    and `key`), cached as it is."""
+    bound = types.FunctionType(one_step.__code__, {**globals(), "body": fn}, "one_step")
+    bound.__module__, bound.__qualname__ = __name__, "one_step"
+    return compile_body(bound, components, (*key, "one_step"))
+
+
 _REGISTERED: list[Callable] = []
 
 
