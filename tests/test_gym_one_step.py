@@ -47,3 +47,21 @@ def test_without_compiled_kernels_there_is_no_one_step(monkeypatch):
     monkeypatch.setenv("WMR_MJ_NO_COMPILE", "1")
     u = gymnasium.make("wmr_mj/Tracking-v0", plant="analytic", duration=0.1).unwrapped
     assert compile_one_step(u.plant, u._sensors, u._ref, u._dist, 1.0) is None
+
+
+def test_the_held_arguments_are_released_with_the_stepper():
+    import gc
+    import sys
+
+    u = gymnasium.make("wmr_mj/Tracking-v0", plant="analytic", duration=0.2).unwrapped
+    u.reset(seed=1)
+    table = u._ref  # held as it is (already contiguous float64)
+    before = sys.getrefcount(table)
+    step = compile_one_step(u.plant, u._sensors, table, u._dist, 1e9)
+    assert sys.getrefcount(table) == before + 1  # the compiled form's one reference
+    for k in range(100):
+        assert step(k, 0.1, 0.1) is None
+    assert sys.getrefcount(table) == before + 1  # none taken or dropped per step
+    del step
+    gc.collect()
+    assert sys.getrefcount(table) == before
