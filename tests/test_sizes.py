@@ -23,8 +23,9 @@ def _run_bytes(out: Path, duration: float) -> tuple[int, int]:
     from wmr_mj.outputs.recording import Rates, record_runs
     from wmr_mj.outputs.report import PAPER_RRD_HZ, PAPER_RRD_KEYS, load_decimated
 
+    # What a run of the paper matrix writes: no figure of its own (the report draws them).
     assert main(["run", "--plant", "analytic", "--duration", str(duration), "--set",
-                 "trajectory.period=360", "--out", str(out)]) == 0
+                 "trajectory.period=360", "--figure-format", "none", "--out", str(out)]) == 0
     folder = sum(p.stat().st_size for p in out.iterdir() if p.name != ".wmr-mj.lock")
     log = load_decimated(out)
     meta = {"trajectory": "circle", "controller": "pd-afc", "disturbance": "paper",
