@@ -23,15 +23,26 @@ def positive_int(name: str, most: int | None = None) -> Callable[[str], int]:
 
 def positive_float(name: str, most: float | None = None) -> Callable[[str], float]:
     """A finite number > 0 (and <= `most`, where given)."""
+    return _float_in(name, most, zero=False)
+
+
+def non_negative_float(name: str, most: float | None = None) -> Callable[[str], float]:
+    """A finite number >= 0 (and <= `most`, where given)."""
+    return _float_in(name, most, zero=True)
+
+
+def _float_in(name: str, most: float | None, zero: bool) -> Callable[[str], float]:
+    low = ">= 0" if zero else "> 0"
+
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            v = 0.0
+            v = -1.0
         top = float("inf") if most is None else most
-        if not (0 < v < float("inf") and v <= top):
-            allowed = (f"a number > 0 and <= {most:g}" if most is not None
-                       else "a finite number > 0")
+        if not ((0 <= v if zero else 0 < v) and v < float("inf") and v <= top):
+            allowed = (f"a number {low} and <= {most:g}" if most is not None
+                       else f"a finite number {low}")
             raise argparse.ArgumentTypeError(f"{name}: got {text!r}; allowed: {allowed}")
         return v
 

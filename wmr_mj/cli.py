@@ -16,7 +16,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from wmr_mj.argtypes import FULL_RATE, add_full_rate, positive_float, positive_int
+from wmr_mj.argtypes import (
+    FULL_RATE,
+    add_full_rate,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
 from wmr_mj.errors import (
     MAX_JOBS,
     MAX_MAGNITUDE,
@@ -74,21 +80,6 @@ class _Parser(argparse.ArgumentParser):
                   if " " in self.prog else f"wmr-mj: {message} (see `wmr-mj --help`)\n")
 
 
-def _positive_float(name: str):
-    allowed = f"{name}: got {{!r}}; allowed: a number > 0 and <= {MAX_MAGNITUDE:g}"
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(allowed.format(text)) from None
-        if not 0 < v <= MAX_MAGNITUDE:
-            raise argparse.ArgumentTypeError(allowed.format(text))
-        return v
-
-    return parse
-
-
 def _seed(text: str) -> int:
     try:
         v = int(text)
@@ -101,21 +92,6 @@ def _seed(text: str) -> int:
 
 
 QUICK = 60.0
-
-
-def _non_negative_float(name: str):
-    allowed = f"{name}: got {{!r}}; allowed: a number >= 0 and <= {MAX_MAGNITUDE:g}"
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(allowed.format(text)) from None
-        if not 0 <= v <= MAX_MAGNITUDE:
-            raise argparse.ArgumentTypeError(allowed.format(text))
-        return v
-
-    return parse
 
 
 def _port(text: str) -> int:
@@ -163,8 +139,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--plant", choices=["mujoco", "analytic", "both"],
                    help="both: the same scenario on each plant, into OUT/mujoco and "
                         "OUT/analytic, with OUT/compare.png and one OUT/run.rrd of both")
-    r.add_argument("--duration", type=_positive_float("--duration"), help="seconds")
-    r.add_argument("--dt", type=_positive_float("--dt"), help="control step, seconds")
+    r.add_argument("--duration", type=positive_float("--duration", MAX_MAGNITUDE), help="seconds")
+    r.add_argument("--dt", type=positive_float("--dt", MAX_MAGNITUDE), help="control step, seconds")
     r.add_argument("--seed", type=_seed)
     r.add_argument("--out", help="output folder (default recordings/run-<scenario>)")
     r.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
@@ -180,14 +156,14 @@ def _parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="open-loop agreement of the two plants")
     v.add_argument("--profile", default="straight", help="straight | arc | spin | sine | PATH.csv")
-    v.add_argument("--duration", type=_positive_float("--duration"))
-    v.add_argument("--tol", type=_positive_float("--tol"), default=0.01,
+    v.add_argument("--duration", type=positive_float("--duration", MAX_MAGNITUDE))
+    v.add_argument("--tol", type=positive_float("--tol", MAX_MAGNITUDE), default=0.01,
                    help="allowed deviation as a fraction of the distance (default 0.01)")
     v.add_argument("--json", action="store_true")
     v.add_argument("--config", help="scenario TOML whose [robot] table is used")
 
     pp = sub.add_parser("paper", help="reproduce the paper's matrix (Sec. 4) with a report")
-    pp.add_argument("--duration", type=_positive_float("--duration"),
+    pp.add_argument("--duration", type=positive_float("--duration", MAX_MAGNITUDE),
                     help="seconds per run (default 360, or 60 with --quick)")
     pp.add_argument("--quick", action="store_true",
                     help=f"the same matrix and physics for {QUICK:g} s a run: part of each "
@@ -232,7 +208,7 @@ def _parser() -> argparse.ArgumentParser:
                          "clockwise (default right)")
     pl.add_argument("--lane", choices=["inner", "outer"],
                     help="roundabout: ring lane (default inner)")
-    pl.add_argument("--margin", type=_non_negative_float("--margin"), default=0.5,
+    pl.add_argument("--margin", type=non_negative_float("--margin", MAX_MAGNITUDE), default=0.5,
                     help="clearance beyond the robot's half-width, m (default 0.5)")
     pl.add_argument("--start", type=_point("--start"),
                     help="X,Y in metres (default: the map's; roundabout: the entry lane)")

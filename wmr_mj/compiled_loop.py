@@ -28,19 +28,33 @@ from wmr_mj.body import Steps, algebraic, bind, controller_kernel, too_far
 from wmr_mj.schema import DONE, OBS, ROW, UNHEALTHY, K  # noqa: F401
 
 
-def compile_loop(plant: Any, controller: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray,
-                 buf: np.ndarray, max_error: float) -> Steps | None:
-    """The compiled steps for this run, or None where the Python loop must run it."""
-    if os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0"):
-        return None
-    ck = controller_kernel(controller)
-    if ck is None:
+def _no_compile() -> bool:
+    return os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0")
+
+
+def _component_kernels(plant: Any, sensors: Any) -> tuple[Any, Any] | None:
+    """The plant's and the sensor model's compiled kernels, or None where a body cannot be
+    compiled (either has none, WMR_MJ_NO_COMPILE=1, or the kernels do not load)."""
+    if _no_compile():
         return None
     make = getattr(plant, "kernel", None)
     pk = make(True) if make is not None else None
     sense = sensors.kernel() if hasattr(sensors, "kernel") else None
     if pk is None or sense is None or not _kernels_available():
         return None
+    return pk, sense
+
+
+def compile_loop(plant: Any, controller: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray,
+                 buf: np.ndarray, max_error: float) -> Steps | None:
+    """The compiled steps for this run, or None where the Python loop must run it."""
+    if _no_compile():
+        return None
+    ck = controller_kernel(controller)
+    found = _component_kernels(plant, sensors) if ck is not None else None
+    if found is None:
+        return None
+    pk, sense = found
     alg = algebraic(controller)
     fn = _compiled_body(pk, sense, ck[0], ck[1], alg)
     steps = Steps(fn, plant, pk, controller, ck, sensors, ref, dist, buf, max_error, True)
@@ -57,13 +71,10 @@ def compile_callback(plant: Any, controller: Any, sensors: Any, ref: np.ndarray,
     compiled; None where the Python loop must run it (the plant or the sensor model has no
     compiled kernel, the controller closes the algebraic AFC loop, WMR_MJ_NO_COMPILE=1, or the
     kernels do not load). The same bits as the Python loop."""
-    if os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0") or algebraic(controller):
+    found = None if algebraic(controller) else _component_kernels(plant, sensors)
+    if found is None:
         return None
-    make = getattr(plant, "kernel", None)
-    pk = make(True) if make is not None else None
-    sense = sensors.kernel() if hasattr(sensors, "kernel") else None
-    if pk is None or sense is None or not _kernels_available():
-        return None
+    pk, sense = found
     from wmr_mj import kernels
     from wmr_mj.callback import CallbackSteps
 
@@ -117,13 +128,10 @@ def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray
 
     Starts from the plant's current state; the plant's own (Python) observation array is left
     as the steps leave it at each divergence and by `step.sync()`."""
-    if os.environ.get("WMR_MJ_NO_COMPILE", "") not in ("", "0"):
+    found = _component_kernels(plant, sensors)
+    if found is None:
         return None
-    make = getattr(plant, "kernel", None)
-    pk = make(True) if make is not None else None
-    sense = sensors.kernel() if hasattr(sensors, "kernel") else None
-    if pk is None or sense is None or not _kernels_available():
-        return None
+    pk, sense = found
     from wmr_mj import kernels
     from wmr_mj.stepper import given_torques
 
@@ -145,8 +153,8 @@ def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray
     one(0, 0, address, proto)  # compiles or loads the cache now, as compile_loop
     # The compiled function's own entry point, past the dispatcher's type resolution: the
     # arguments' types are these, every call.
-    found = one.overloads.get(tuple(one.typeof_pyval(a) for a in (0, 0, address, proto)))
-    call = found.entry_point if found is not None else one
+    entry = one.overloads.get(tuple(one.typeof_pyval(a) for a in (0, 0, address, proto)))
+    call = entry.entry_point if entry is not None else one
     torques, read, load = memoryview(u), pk.obs.tolist, plant.obs.load
 
     def sync() -> None:
