@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import signal
 import sys
 import time
@@ -76,6 +77,10 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # one line, exit 2, no usage dump
+        # Our value parsers name their flag already: "argument --dt: --dt: got ..." says it twice.
+        m = re.match(r"argument (\S+): (?=\1: )", message)
+        if m:
+            message = message[m.end():]
         self.exit(2, f"wmr-mj: {message} (see `wmr-mj {self.prog.split()[-1]} --help`)\n"
                   if " " in self.prog else f"wmr-mj: {message} (see `wmr-mj --help`)\n")
 
