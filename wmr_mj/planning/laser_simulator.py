@@ -473,17 +473,26 @@ def _min_distance(points: np.ndarray, others: np.ndarray) -> np.ndarray:
     return np.min(np.linalg.norm(points[:, None, :] - others[None, :, :], axis=2), axis=1)
 
 
-def _check_endpoint(field_name: str, value: Sequence[float] | None, default: np.ndarray,
-                    env: Roundabout, grid: Grid, arm: int, required: float) -> np.ndarray:
-    """The start or goal as an array, or InputError naming what is wrong with it."""
+def parse_point(value: Sequence[float] | None, default: Sequence[float],
+                key: str) -> np.ndarray:
+    """A start or goal [x, y] as an array (`default` where None), or InputError naming `key`."""
     if value is None:
         return np.asarray(default, dtype=float)
     try:
         p = np.asarray(value, dtype=float).reshape(2)
     except (TypeError, ValueError):
-        raise InputError(field_name, value, "two numbers [x, y] in metres") from None
+        raise InputError(key, value, "two numbers [x, y] in metres") from None
     if not np.isfinite(p).all():
-        raise InputError(field_name, value, "two finite numbers [x, y] in metres")
+        raise InputError(key, value, "two finite numbers [x, y] in metres")
+    return p
+
+
+def _check_endpoint(field_name: str, value: Sequence[float] | None, default: np.ndarray,
+                    env: Roundabout, grid: Grid, arm: int, required: float) -> np.ndarray:
+    """The start or goal as an array, or InputError naming what is wrong with it."""
+    if value is None:
+        return np.asarray(default, dtype=float)
+    p = parse_point(value, default, field_name)
     shown = _shown(p)
     inside = [o.name for o in env.obstacles() if o.distance(p[None, :])[0] <= 0.0]
     if inside:

@@ -43,6 +43,7 @@ from wmr_mj.planning.laser_simulator import (
     _explore,
     _Route,
     _smooth,
+    parse_point,
 )
 
 __all__ = ["Plan", "PlannerConfig", "geodesic_field", "plan"]
@@ -123,18 +124,6 @@ class _FreeRoute:
         return d[int(np.argmax(drop))]
 
 
-def _point(value: Sequence[float] | None, default: Sequence[float], key: str) -> np.ndarray:
-    if value is None:
-        return np.asarray(default, dtype=float)
-    try:
-        p = np.asarray(value, dtype=float).reshape(2)
-    except (TypeError, ValueError):
-        raise InputError(key, value, "two numbers [x, y] in metres") from None
-    if not np.isfinite(p).all():
-        raise InputError(key, value, "two finite numbers [x, y] in metres")
-    return p
-
-
 def _arm_of(m: Map, p: np.ndarray, key: str) -> int:
     env = m.road.roundabout  # type: ignore[union-attr]
     for k in range(4):
@@ -163,8 +152,8 @@ def plan(m: Map, start: Sequence[float] | None = None, goal: Sequence[float] | N
     cfg = replace(cfg if cfg is not None else PlannerConfig(), margin=float(margin))
     if m.road is not None:
         cfg = replace(cfg, lane=m.road.lane)  # type: ignore[arg-type]
-    s = _point(start, m.start, start_key)
-    g = _point(goal, m.goal, goal_key)
+    s = parse_point(start, m.start, start_key)
+    g = parse_point(goal, m.goal, goal_key)
     check_endpoints(m, s, g, start_key, goal_key)
     grid = m.grid
     required = cfg.required_clearance
