@@ -568,8 +568,59 @@ def _breakdown(stats: Any, docs: list[dict[str, Any]], names: list[str], wall: f
                     "run until the batch ended (the order's cost)"}
 
 
+def machine_child(steps: int) -> None:
+    """The child's side of measure_machine: one compiled MuJoCo loop of the bench scenario,
+    timed from the parent's go (a line on stdin) once every child has said it is ready."""
+    parts = build(scenario("mujoco", steps * 0.001))
+    _loop_cost(parts, min(steps, 2000))  # kernels loaded, caches warm
+    print("ready", flush=True)
+    sys.stdin.readline()
+    t0 = time.perf_counter()
+    _loop_cost(parts, steps)
+    print((time.perf_counter() - t0) / steps, flush=True)
+
+
+def measure_machine(jobs: int, steps: int = 60_000, rounds: int = 3) -> dict[str, Any]:
+    """The machine's own ceiling on parallel efficiency for this work: the same compiled loop
+    alone in one process, then in `jobs` processes at once (started together), in interleaved
+    rounds; wall seconds per step, medians. No engine, no files: what the cores give when
+    several loops share them."""
+
+    def once(n: int) -> list[float]:
+        procs = [subprocess.Popen([sys.executable, __file__, "--machine-child", str(steps)],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                 for _ in range(n)]
+        try:
+            for p in procs:
+                if p.stdout.readline().strip() != "ready":
+                    raise RuntimeError("a timing child of the machine figure failed")
+            for p in procs:
+                p.stdin.write("go\n")
+                p.stdin.flush()
+            return [float(p.stdout.readline()) for p in procs]
+        except BaseException:
+            for p in procs:
+                p.kill()
+            raise
+        finally:
+            for p in procs:
+                p.wait()
+
+    alone, together = [], []
+    for _ in range(rounds):
+        alone += once(1)
+        together += once(jobs)
+    a, t = statistics.median(alone), statistics.median(together)
+    return {"alone_us_per_step": 1e6 * a, "together_us_per_step": 1e6 * t,
+            "efficiency": a / t, "jobs": jobs, "steps": steps, "rounds": rounds,
+            "what": f"the bench loop ({steps} steps, MuJoCo, compiled) alone, then {jobs} at "
+                    "once in as many processes, interleaved rounds, wall time per step, "
+                    "medians: the most any engine could reach on this machine"}
+
+
 def measure_parallel(duration: float, jobs: int = 2,
-                     subset: dict[str, list[str] | None] | None = None) -> dict[str, Any]:
+                     subset: dict[str, list[str] | None] | None = None,
+                     machine_steps: int = 60_000, machine_rounds: int = 3) -> dict[str, Any]:
     from wmr_mj.batch import run_batch
     from wmr_mj.engine import Job as EJob
     from wmr_mj.engine import Pool, Serial, Stats, execute
@@ -593,6 +644,8 @@ def measure_parallel(duration: float, jobs: int = 2,
 
         par_docs = [read_metrics(Path(tmp) / "parallel" / n) for n in names]
         report = _timed_report(Path(tmp) / "parallel", scenarios, rows, duration)
+    machine = measure_machine(jobs, machine_steps, machine_rounds)
+    breakdown = _breakdown(par, par_docs, names, parallel_wall, jobs)
     single = sum(times)
     loop_sum = sum(_loop_s(d)[0] for d in serial_docs)
     bound = 1.1 * loop_sum / jobs
@@ -609,10 +662,16 @@ def measure_parallel(duration: float, jobs: int = 2,
         "parallel_cpu_s": sum(cpu for *_, cpu in par.spans),
         "parallel_wall_s": parallel_wall,
         "parallel_efficiency": single / (jobs * parallel_wall),
+        "machine": machine,
+        "parallel_efficiency_over_machine": single / (jobs * parallel_wall) / machine["efficiency"],
+        # The parallel loops' own time, from the workers' spans: what the loops cost with
+        # `jobs` of them sharing the machine.
+        "wall_over_parallel_loop_bound": parallel_wall / (
+            1.1 * breakdown["totals"]["loop_s"] / jobs),
         "wall_over_loop_bound": parallel_wall / bound,
         "loop_bound_s": bound,
         **report,
-        "breakdown": _breakdown(par, par_docs, names, parallel_wall, jobs),
+        "breakdown": breakdown,
     }
 
 
@@ -774,6 +833,12 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
             ("wall / (1.1 x loops / jobs)", "wall_over_loop_bound", par["wall_over_loop_bound"],
              f"loops {par['sum_loop_s']:.1f} s; the report {par['report_s']:.1f} s apart "
              f"(paper.rrd {par['paper_rrd_s']:.1f} s)"),
+            ("  (the machine: loops at once / alone)", None, par["machine"]["efficiency"],
+             f"{par['machine']['together_us_per_step']:.2f} us vs "
+             f"{par['machine']['alone_us_per_step']:.2f} us per step; efficiency / machine's "
+             f"{par['parallel_efficiency_over_machine']:.3f}"),
+            ("  (wall / 1.1 x the pool's own loops)", None, par["wall_over_parallel_loop_bound"],
+             f"the loops as they ran on the pool, {b['loop_s']:.1f} s"),
             ("  where the workers' time went (s)", None, par["parallel_wall_s"] * par["jobs"],
              f"start {b['start_s']:.1f}, loops {b['loop_s']:.1f}, kernel load "
              f"{b['kernel_load_s']:.1f}, build+write {b['run_other_s']:.1f}, gaps "
@@ -864,6 +929,7 @@ def main(argv: list[str] | None = None) -> int:
                          "are kept")
     ap.add_argument("--rounds", type=int, help="interleaved rounds of the in-process figures")
     ap.add_argument("--child-run", nargs=2, metavar=("DURATION", "DIR"), help=argparse.SUPPRESS)
+    ap.add_argument("--machine-child", type=int, metavar="STEPS", help=argparse.SUPPRESS)
     ap.add_argument("--jobs", type=int, default=2, help="workers of the parallel figure")
     ap.add_argument("--matrix-duration", type=float,
                     help="seconds per run of the parallel figure (default 360, 60 with --quick)")
@@ -875,6 +941,9 @@ def main(argv: list[str] | None = None) -> int:
     subset = {k: getattr(a, k).split(",") for k in ("trajectories", "controllers",
                                                      "disturbances", "plants")
               if getattr(a, k)}
+    if a.machine_child:
+        machine_child(a.machine_child)
+        return 0
     if a.child_run:
         child_run(float(a.child_run[0]), a.child_run[1])
         return 0

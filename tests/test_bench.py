@@ -109,6 +109,10 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
         "parallel": {"jobs": 2, "parallel_efficiency": 0.9, "sum_single_core_s": 9.0,
                      "parallel_wall_s": 5.0, "wall_over_loop_bound": 1.2, "sum_loop_s": 8.0,
                      "report_s": 2.0, "paper_rrd_s": 0.5,
+                     "machine": {"efficiency": 0.8, "alone_us_per_step": 20.0,
+                                 "together_us_per_step": 25.0},
+                     "parallel_efficiency_over_machine": 1.1,
+                     "wall_over_parallel_loop_bound": 1.1,
                      "breakdown": {"totals": dict.fromkeys(
                          ("start_s", "loop_s", "kernel_load_s", "run_other_s", "gaps_s",
                           "tail_idle_s"), 1.0)}},
@@ -151,7 +155,8 @@ def test_bench_laser_figure_is_a_ratio_of_loops_with_and_without_it():
 def test_bench_parallel_figure_on_a_subset_says_where_the_time_went():
     bench = _bench()
     doc = bench.measure_parallel(0.5, 2, {"trajectories": ["circle"], "controllers": ["pd", "afc"],
-                                          "disturbances": ["none"], "plants": ["analytic"]})
+                                          "disturbances": ["none"], "plants": ["analytic"]},
+                                machine_steps=300, machine_rounds=1)
     assert doc["runs"] == 2 and len(doc["single_core_run_s"]) == 2
     assert 0 < doc["parallel_efficiency"] and doc["sum_loop_s"] <= doc["sum_single_core_s"]
     b = doc["breakdown"]
@@ -162,6 +167,10 @@ def test_bench_parallel_figure_on_a_subset_says_where_the_time_went():
     parts = t["start_s"] + t["run_s"] + t["gaps_s"] + t["tail_idle_s"]
     assert parts == pytest.approx(used * doc["parallel_wall_s"], rel=0.05, abs=0.2)
     assert doc["report_s"] >= doc["paper_rrd_s"] > 0
+    m = doc["machine"]
+    assert m["alone_us_per_step"] > 0 and m["together_us_per_step"] > 0
+    assert doc["parallel_efficiency_over_machine"] == pytest.approx(
+        doc["parallel_efficiency"] / m["efficiency"])
 
 
 def test_bench_algebraic_figures_are_ratios_per_plant():

@@ -45,3 +45,22 @@ def test_rows_past_a_divergence_do_not_count():
         ts[k][600:] = np.nan
     cut = compute_metrics(ts, 1e-3)
     assert cut == head and cut != full
+
+
+def test_min_clearance_equals_every_outline_point_on_a_map_of_many_shapes():
+    """The pruned minimum is the brute-force minimum over every outline point, to the bit, for
+    poses that graze, clear and enter obstacles of the factory map and the roundabout."""
+    from wmr_mj.environment.maps import builtin_map
+    from wmr_mj.environment.roundabout import Roundabout
+    from wmr_mj.metrics import footprint_points, min_footprint_clearance
+
+    rng = np.random.default_rng(3)
+    footprint = (0.2, 1.7, 0.3)
+    for distance in (builtin_map("factory").distance, Roundabout().distance):
+        for spread in (0.3, 3.0, 12.0):
+            centre = rng.uniform(-5, 5, 2)
+            pose = np.column_stack([centre + rng.normal(0, spread, (500, 2)),
+                                    rng.uniform(-np.pi, np.pi, 500)])
+            brute = float(distance(footprint_points(pose, *footprint).reshape(-1, 2)).min())
+            assert min_footprint_clearance(distance, pose, footprint) == brute
+    assert min_footprint_clearance(distance, np.zeros((0, 3)), footprint) is None

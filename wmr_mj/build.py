@@ -6,8 +6,12 @@ registry, wmr_mj/registry.py); nothing below it imports either.
 
 from __future__ import annotations
 
+import contextlib
+import json
 import math
 import sys
+from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -82,8 +86,7 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
     n = int(round(duration / dt))
     t = np.arange(n) * dt
     env = make_environment(sc)
-    reference = make_reference(sc["trajectory"], sc["environment"])
-    ref = reference.tabulate(t)
+    reference, ref = _reference(sc, t)
     dist = disturbance_table(sc["disturbance"], t, params, dt)
     # The bounds on input (wmr_mj.errors) keep these finite; this makes sure no NaN or
     # infinity enters a run from its input whatever a trajectory's own options allow.
@@ -109,6 +112,54 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
     sensors = Sensors(sc["sensors"], n, sc["seed"])
     return RunParts(sc, params, plant, controller, reference, t, ref, dist, sensors, env, n,
                     laser)
+
+
+# Tables kept by a process that runs many scenarios (the engine's workers: keep_references):
+# a paper matrix runs each path a dozen times, and tabulating one costs more than some runs.
+_KEPT: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
+_KEEP = 0
+
+
+def keep_references(count: int = 3) -> None:
+    """Keep the last `count` tabulated references of this process (0: keep none) for the runs
+    that follow; each run gets its own copy, so a run that re-plans edits only its own."""
+    global _KEEP
+    _KEEP = max(0, int(count))
+    while len(_KEPT) > _KEEP:
+        _KEPT.popitem(last=False)
+
+
+@contextlib.contextmanager
+def references_kept(count: int = 3) -> Iterator[None]:
+    """keep_references(count) for the runs of a `with` block, then as before."""
+    before = _KEEP
+    keep_references(count)
+    try:
+        yield
+    finally:
+        keep_references(before)
+
+
+def _reference(sc: dict[str, Any], t: np.ndarray) -> tuple[Any, np.ndarray]:
+    """The scenario's reference and its table at times t (a kept one's copy where there is
+    one). A CSV file may change between runs: its table is never kept."""
+    reference = make_reference(sc["trajectory"], sc["environment"])
+    name = sc["trajectory"].get("name")
+    if not _KEEP or not isinstance(name, str) or name.lower().endswith(".csv"):
+        return reference, reference.tabulate(t)
+    kind = type(reference)
+    key = (f"{kind.__module__}.{kind.__qualname__}",
+           json.dumps(sc["trajectory"], sort_keys=True, default=repr),
+           json.dumps(sc["environment"], sort_keys=True, default=repr),
+           float(sc["dt"]), len(t))
+    table = _KEPT.get(key)
+    if table is None:
+        table = reference.tabulate(t)
+        _KEPT[key] = table
+        while len(_KEPT) > _KEEP:
+            _KEPT.popitem(last=False)
+    _KEPT.move_to_end(key)
+    return reference, table.copy()
 
 
 def _decorate(env: Any, laser: Any, params: RobotParams) -> Any:

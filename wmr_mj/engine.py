@@ -137,10 +137,12 @@ def _run_remote(sc: dict[str, Any], rerun: bool, registrations: list
     travel back with the result and the client writes them (metrics.json last). The names
     registered in the client's process are registered here first.
     """
+    from wmr_mj.build import keep_references
     from wmr_mj.registry import replay
     from wmr_mj.runner import run_scenario
 
     replay(registrations)
+    keep_references()  # a worker runs each path many times
     t0, c0 = time.time(), time.process_time()
     with tempfile.TemporaryDirectory(prefix="wmr-run-") as tmp:
         run_scenario(sc, tmp, rerun=rerun, progress=False)
@@ -171,14 +173,17 @@ Result = tuple[int, dict[str, Any], list | None]  # job index, document, (worker
 
 def _serial(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool
             ) -> Iterator[Result]:
-    for i in todo:
-        try:
-            doc, span = _run_here(jobs[i].scenario, str(out / jobs[i].name), rerun)
-        except (OutputError, InputError):
-            raise  # a full disk or a folder held by another run: the others would fail too
-        except Exception as e:  # one broken run must not lose the other rows
-            doc, span = error_doc(e), None
-        yield i, doc, span
+    from wmr_mj.build import references_kept
+
+    with references_kept():  # a batch runs each path many times
+        for i in todo:
+            try:
+                doc, span = _run_here(jobs[i].scenario, str(out / jobs[i].name), rerun)
+            except (OutputError, InputError):
+                raise  # a full disk or a folder held by another run: the others would fail too
+            except Exception as e:  # one broken run must not lose the other rows
+                doc, span = error_doc(e), None
+            yield i, doc, span
 
 
 def _pool(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, workers: int

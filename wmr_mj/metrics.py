@@ -57,6 +57,31 @@ def footprint_points(pose: np.ndarray, rear: float, front: float, half_width: fl
     return np.stack([wx, wy], axis=-1)
 
 
+def min_footprint_clearance(clearance: Callable[[np.ndarray], np.ndarray], pose: np.ndarray,
+                            footprint: tuple[float, float, float]) -> float | None:
+    """The least `clearance` over the chassis outline (footprint_points) at every pose (n, 3);
+    None without a pose.
+
+    The same value as the minimum over every outline point, without evaluating most of them:
+    `clearance` is a distance to a set, so it changes by at most the distance moved, and every
+    outline point lies within `reach` of the pose's A. A pose whose A is farther than
+    reach + best from everything cannot hold the minimum; only the outlines of the others are
+    evaluated. (On a map of many shapes the whole outline costs seconds per run.)"""
+    if not len(pose):
+        return None
+    rear, front, half_width = footprint
+    reach = math.hypot(max(rear, front), half_width)
+    at_a = clearance(pose[:, :2])
+    # An upper bound on the minimum: the whole outline where A comes closest.
+    nearest = int(np.argmin(at_a))
+    best = float(clearance(footprint_points(pose[nearest:nearest + 1], *footprint)
+                           .reshape(-1, 2)).min())
+    # The slack keeps rounding in at_a from ever dropping the pose that holds the minimum.
+    near = np.flatnonzero(at_a - reach <= best + 1e-9 * (1.0 + reach))
+    pts = footprint_points(pose[near], *footprint).reshape(-1, 2)
+    return float(clearance(pts).min())
+
+
 def net_torque_stats(torque: np.ndarray, disturbance: np.ndarray
                      ) -> tuple[float | None, float | None]:
     """(99th percentile, max) of |torque + disturbance| over the finite rows; None if none."""
@@ -98,8 +123,7 @@ def compute_metrics(ts: dict[str, np.ndarray], dt: float, collisions: int = 0,
     }
     if clearance is not None and footprint is not None:
         pose = ts["pose"][ok][:: max(1, int(round(0.01 / dt)))]  # every 10 ms is plenty
-        pts = footprint_points(pose, *footprint)
-        m["min_clearance"] = float(clearance(pts.reshape(-1, 2)).min()) if pts.size else None
+        m["min_clearance"] = min_footprint_clearance(clearance, pose, footprint)
     m["net_torque_p99"], m["net_torque_max"] = net_torque_stats(ts["torque"],
                                                                 ts["disturbance"])
     if has_afc:

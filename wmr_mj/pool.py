@@ -59,9 +59,11 @@ def die_with_parent(parent_pid: int) -> None:
 def _init_worker(parent_pid: int, registrations: list) -> None:
     """Pool initializer: end with the parent, and know the names registered in it."""
     die_with_parent(parent_pid)
+    from wmr_mj.build import keep_references
     from wmr_mj.registry import replay
 
     replay(registrations)
+    keep_references()  # a worker runs each path many times
 
 
 def spawn_pool(workers: int) -> cf.ProcessPoolExecutor:

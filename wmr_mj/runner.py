@@ -3,6 +3,7 @@ wmr_mj.simulate runs (`execute`, which can keep the arrays)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -95,6 +96,12 @@ def written_timeseries(ts: dict[str, np.ndarray], dt: float, hz: float
 
 
 def provenance(seed: int) -> dict[str, Any]:
+    return {**_software(), "seed": seed, "python": sys.version.split()[0]}
+
+
+@functools.cache
+def _software() -> dict[str, Any]:
+    """The versions and the commit: once a process (a subprocess and package metadata each)."""
     def ver(pkg: str) -> str | None:
         try:
             return metadata.version(pkg)
@@ -107,8 +114,7 @@ def provenance(seed: int) -> dict[str, Any]:
     except (OSError, subprocess.SubprocessError):
         commit = None
     return {"wmr_mj": __version__, "git_commit": commit, "mujoco": ver("mujoco"),
-            "numpy": ver("numpy"), "scikit-fuzzy": ver("scikit-fuzzy"), "seed": seed,
-            "python": sys.version.split()[0]}
+            "numpy": ver("numpy"), "scikit-fuzzy": ver("scikit-fuzzy")}
 
 
 VIDEO_FPS = 30.0  # the default of video.fps (outputs/video_options.py)

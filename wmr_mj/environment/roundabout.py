@@ -31,15 +31,7 @@ from typing import Literal
 
 import numpy as np
 
-from wmr_mj.environment.shapes import (
-    _CHUNK,
-    Box,
-    Cylinder,
-    Grid,
-    Obstacle,
-    _as_points,
-    _box_distance,
-)
+from wmr_mj.environment.shapes import Box, Cylinder, Grid, Obstacle, _as_points, distances
 from wmr_mj.errors import InputError
 
 __all__ = ["ARM_NAMES", "SIDES", "Box", "Cylinder", "Grid", "Obstacle", "Roundabout"]
@@ -300,22 +292,7 @@ class Roundabout:
         Exact for the primitives of `obstacles()` (disc and rectangles). It knows nothing of the
         off-road area beyond the arms' open ends, which has no obstacle.
         """
-        p = _as_points(points)
-        obs = self._obstacles
-        cyl = [o for o in obs if isinstance(o, Cylinder)]
-        boxes = [o for o in obs if isinstance(o, Box)]
-        centers = np.array([b.center for b in boxes]).reshape(-1, 2)
-        half = np.array([b.half_size for b in boxes]).reshape(-1, 2)
-        yaw = np.array([b.yaw for b in boxes])
-        out = np.full(len(p), np.inf)
-        for c in cyl:
-            out = np.minimum(out, c.distance(p))
-        if boxes:
-            for i in range(0, len(p), _CHUNK):
-                chunk = p[i:i + _CHUNK]
-                out[i:i + _CHUNK] = np.minimum(
-                    out[i:i + _CHUNK], _box_distance(chunk, centers, half, yaw).min(axis=1))
-        return out
+        return distances(self._obstacles, points)
 
     def occupancy_grid(self, resolution: float = 0.1, padding: float = 1.0) -> Grid:
         """The planner's map: a cell is occupied when its centre is off the road or in an obstacle.

@@ -19,6 +19,9 @@ from wmr_mj.errors import InputError
 
 # Points per chunk in `distance`: bounds the (points × primitives) temporaries to a few MB.
 _CHUNK = 4096
+# Side of the square cells whose Z order `distances` takes the points in (m): well under a
+# robot's size, so that a chunk of points is compact and few shapes are near it.
+_CELL = 0.25
 
 
 def _as_points(points: np.ndarray | Sequence[float]) -> np.ndarray:
@@ -80,11 +83,14 @@ Obstacle = Cylinder | Box
 
 
 def _box_distance(points: np.ndarray, centers: np.ndarray, half: np.ndarray,
-                  yaw: np.ndarray) -> np.ndarray:
-    """Distances (n, m) from n points to m yawed rectangles, exact (0 inside)."""
+                  yaw: np.ndarray, cos_sin: tuple[np.ndarray, np.ndarray] | None = None
+                  ) -> np.ndarray:
+    """Distances (n, m) from n points to m yawed rectangles, exact (0 inside); `cos_sin`, the
+    yaws' cosines and sines where the caller has them."""
     dx = points[:, None, 0] - centers[None, :, 0]
     dy = points[:, None, 1] - centers[None, :, 1]
-    c, s = np.cos(yaw)[None, :], np.sin(yaw)[None, :]
+    cy, sy = cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))
+    c, s = cy[None, :], sy[None, :]
     # Rotate into each box's frame, then the distance to an axis-aligned box is the norm of the
     # per-axis excess beyond the half-size.
     qx = np.abs(c * dx + s * dy) - half[None, :, 0]
@@ -170,24 +176,70 @@ class Grid:
 
 def distances(obstacles: Sequence[Obstacle], points: np.ndarray | Sequence[float]) -> np.ndarray:
     """Euclidean distance (n,) in the plane from each point to the nearest of `obstacles`
-    (0 inside one; infinity when there is none). Exact for discs and yawed rectangles."""
+    (0 inside one; infinity when there is none). Exact for discs and yawed rectangles.
+
+    The points go in chunks that are compact (in the Z order of small square cells), and a
+    chunk leaves out every shape farther from all its points than some other shape's centre
+    is: such a shape cannot be the nearest, so the minimum is the same to the bit (with every
+    shape, a map's many cost seconds per run's chassis outline)."""
     p = _as_points(points)
-    cyl = [o for o in obstacles if isinstance(o, Cylinder)]
-    boxes = [o for o in obstacles if isinstance(o, Box)]
     out = np.full(len(p), np.inf)
-    if cyl:
-        cc = np.array([c.center for c in cyl]).reshape(-1, 2)
-        rr = np.array([c.radius for c in cyl])
-        for i in range(0, len(p), _CHUNK):
-            chunk = p[i:i + _CHUNK]
-            d = np.hypot(chunk[:, None, 0] - cc[None, :, 0], chunk[:, None, 1] - cc[None, :, 1])
-            out[i:i + _CHUNK] = np.maximum(d - rr[None, :], 0.0).min(axis=1)
-    if boxes:
-        centers = np.array([b.center for b in boxes]).reshape(-1, 2)
-        half = np.array([b.half_size for b in boxes]).reshape(-1, 2)
-        yaw = np.array([b.yaw for b in boxes])
-        for i in range(0, len(p), _CHUNK):
-            chunk = p[i:i + _CHUNK]
-            out[i:i + _CHUNK] = np.minimum(
-                out[i:i + _CHUNK], _box_distance(chunk, centers, half, yaw).min(axis=1))
+    shapes = _Shapes(obstacles)
+    if not len(p) or not shapes.count:
+        return out
+    cell = np.minimum(np.floor((p - p.min(axis=0)) / _CELL), 2**31 - 1).astype(np.uint64)
+    order = np.argsort(_interleave(cell[:, 0]) | (_interleave(cell[:, 1]) << np.uint64(1)),
+                       kind="stable")
+    for i in range(0, len(p), _CHUNK):
+        idx = order[i:i + _CHUNK]
+        out[idx] = shapes.nearest(p[idx])
     return out
+
+
+def _interleave(v: np.ndarray) -> np.ndarray:
+    """The bits of 32-bit unsigned integers spread to the even bits of 64 (a Morton code's half:
+    cells close in the plane are close in the order)."""
+    v = v.astype(np.uint64)
+    for shift, mask in ((16, 0x0000FFFF0000FFFF), (8, 0x00FF00FF00FF00FF),
+                        (4, 0x0F0F0F0F0F0F0F0F), (2, 0x3333333333333333),
+                        (1, 0x5555555555555555)):
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+class _Shapes:
+    """Discs and yawed rectangles as arrays, each within a bounding circle centred inside it."""
+
+    def __init__(self, obstacles: Sequence[Obstacle]) -> None:
+        cyl = [o for o in obstacles if isinstance(o, Cylinder)]
+        boxes = [o for o in obstacles if isinstance(o, Box)]
+        self.cc = np.array([c.center for c in cyl], dtype=float).reshape(-1, 2)
+        self.rr = np.array([c.radius for c in cyl], dtype=float)
+        self.centers = np.array([b.center for b in boxes], dtype=float).reshape(-1, 2)
+        self.half = np.array([b.half_size for b in boxes], dtype=float).reshape(-1, 2)
+        self.yaw = np.array([b.yaw for b in boxes], dtype=float)
+        self.cos, self.sin = np.cos(self.yaw), np.sin(self.yaw)
+        self.mid = np.concatenate([self.cc, self.centers])
+        self.radius = np.concatenate([self.rr, np.hypot(self.half[:, 0], self.half[:, 1])])
+        self.n_cyl = len(cyl)
+        self.count = len(cyl) + len(boxes)
+
+    def nearest(self, chunk: np.ndarray) -> np.ndarray:
+        """Distance (n,) from each point of a compact chunk to the nearest shape."""
+        lo, hi = chunk.min(axis=0), chunk.max(axis=0)
+        gap = np.maximum(np.maximum(lo - self.mid, self.mid - hi), 0.0)
+        span = np.maximum(np.abs(self.mid - lo), np.abs(self.mid - hi))
+        closest = np.hypot(gap[:, 0], gap[:, 1]) - self.radius  # no point is closer than this
+        bound = np.hypot(span[:, 0], span[:, 1]).min()  # nor farther than this from some shape
+        keep = closest <= bound + 1e-9 * (1.0 + bound)  # the slack: rounding never drops one
+        kc, kb = np.flatnonzero(keep[:self.n_cyl]), np.flatnonzero(keep[self.n_cyl:])
+        best = np.full(len(chunk), np.inf)
+        if kc.size:
+            d = np.hypot(chunk[:, None, 0] - self.cc[None, kc, 0],
+                         chunk[:, None, 1] - self.cc[None, kc, 1])
+            np.minimum(best, np.maximum(d - self.rr[None, kc], 0.0).min(axis=1), out=best)
+        if kb.size:
+            d = _box_distance(chunk, self.centers[kb], self.half[kb], self.yaw[kb],
+                              (self.cos[kb], self.sin[kb]))
+            np.minimum(best, d.min(axis=1), out=best)
+        return best
