@@ -483,9 +483,19 @@ def draw_paths_and_errors(runs: Sequence[Run], title: str, *,
              for p in plants}
     key_lines = max(math.ceil((len(runs) // ncol + 2) / 2)
                     + sum(n.count("\n") + 1 for n in notes[p]) for p in plants)
-    fig = Figure(figsize=(6.4 * ncol, 14.0 + 0.17 * key_lines), layout="constrained")
-    gs = fig.add_gridspec(5, ncol, height_ratios=[1.7, 1.0, 1.0, 1.0, 0.06 * key_lines])
-    fig.suptitle(textwrap.fill(title, 70 * ncol), fontsize=13)
+    # Laid out by hand (inches), as the figure of a run is: constrained layout cost as much as
+    # the drawing itself, and `paper` draws one figure per path and disturbance.
+    title = textwrap.fill(title, 70 * ncol)
+    top = 0.35 + 0.22 * (title.count("\n") + 1)
+    key_h = 0.155 * key_lines + 0.2
+    width, height = 6.4 * ncol, top + 13.2 + 0.55 + key_h
+    fig = Figure(figsize=(width, height))
+    box = {"left": 1.1 / width, "right": 1 - 0.45 / width,
+           "wspace": 0.18 + 0.1 * (ncol > 1)}
+    gs = fig.add_gridspec(4, ncol, height_ratios=[1.7, 1.0, 1.0, 1.0], top=1 - top / height,
+                          bottom=(key_h + 0.55) / height, hspace=0.36, **box)
+    key_gs = fig.add_gridspec(1, ncol, top=key_h / height, bottom=0.05 / height, **box)
+    fig.suptitle(title, fontsize=13, y=1 - 0.1 / height, va="top")
     series = ("err_x", "err_y", "err_heading")
     axes: list[list[Axes]] = [[] for _ in series]
     ext = [_Extent() for _ in series]
@@ -505,7 +515,7 @@ def draw_paths_and_errors(runs: Sequence[Run], title: str, *,
             axes[row].append(ax)
         if any(_diverged(m) for m, _ in mine):
             handles.append(_end_handle())
-        _key(fig.add_subplot(gs[4, j]), handles, notes[plant], ncol=2)
+        _key(fig.add_subplot(key_gs[0, j]), handles, notes[plant], ncol=2)
     for row, s in enumerate(series):
         # One scale per row, from the lines of every plant, so the columns compare directly.
         ext[row].apply(axes[row], FLOORS[SERIES[s][1]])
