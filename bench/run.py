@@ -37,6 +37,10 @@ a neighbour's burst of load slows both sides of a ratio alike.
    report and paper.rrd that `wmr-mj paper` writes after its runs are timed apart (one core;
    write_report's parts in `report_parts`), and the matrix's files measured by kind
    (`file_bytes`, `total_mb`).
+   Beside it, the machine's own ceiling (`machine`): the bench loop alone in one process, then
+   in --jobs processes at once, no engine and no files; efficiency over that ceiling is
+   `parallel_efficiency_over_machine`, and the wall against the pool's own loop times (as they
+   ran, sharing the cores) `wall_over_parallel_loop_bound`.
    `--only parallel --trajectories circle --matrix-duration 60` measures a subset.
 6. video: `render_video` (the whole call: scene lines, text, H.264 encoding) per frame against
    `mujoco.Renderer` alone (mj_forward, update_scene, render) on the same frames, size and options.
