@@ -10,6 +10,7 @@ import contextlib
 import json
 import math
 import sys
+import threading
 from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -118,15 +119,17 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
 # a paper matrix runs each path a dozen times, and tabulating one costs more than some runs.
 _KEPT: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
 _KEEP = 0
+_KEPT_LOCK = threading.Lock()
 
 
 def keep_references(count: int = 3) -> None:
     """Keep the last `count` tabulated references of this process (0: keep none) for the runs
     that follow; each run gets its own copy, so a run that re-plans edits only its own."""
     global _KEEP
-    _KEEP = max(0, int(count))
-    while len(_KEPT) > _KEEP:
-        _KEPT.popitem(last=False)
+    with _KEPT_LOCK:
+        _KEEP = max(0, int(count))
+        while len(_KEPT) > _KEEP:
+            _KEPT.popitem(last=False)
 
 
 @contextlib.contextmanager
@@ -152,13 +155,15 @@ def _reference(sc: dict[str, Any], t: np.ndarray) -> tuple[Any, np.ndarray]:
            json.dumps(sc["trajectory"], sort_keys=True, default=repr),
            json.dumps(sc["environment"], sort_keys=True, default=repr),
            float(sc["dt"]), len(t))
-    table = _KEPT.get(key)
+    with _KEPT_LOCK:  # a Dask worker may run several tasks in threads of one process
+        table = _KEPT.get(key)
     if table is None:
         table = reference.tabulate(t)
+    with _KEPT_LOCK:
         _KEPT[key] = table
+        _KEPT.move_to_end(key)
         while len(_KEPT) > _KEEP:
             _KEPT.popitem(last=False)
-    _KEPT.move_to_end(key)
     return reference, table.copy()
 
 
