@@ -106,6 +106,38 @@ def test_mujoco_rangefinders_read_the_exact_distance_to_the_shapes():
     assert mount(parts.params)[1] > parts.params.r
 
 
+def test_the_compiled_scan_reads_the_same_bits_and_flags_exactly_the_scans_with_new_hits(
+        monkeypatch):
+    """A MuJoCo scan is read by a compiled kernel, and only a scan it flags goes to the
+    re-planner: the flag must be what the re-planner's own test finds."""
+    from wmr_mj.laser_run import LaserRun
+
+    parts = build(_scenario("mujoco", True, duration=1.0))
+    # Facing the unmapped pillar (new hits), facing the hall's end wall (known hits only),
+    # askew towards the pillar's edge, and nothing within range.
+    poses = ((2.2, 0.0, 0.0), (8.0, 0.0, 0.0), (3.0, -0.9, 0.4), (2.5, 0.0, math.pi))
+    found = {}
+    for compiled in (True, False):
+        if not compiled:
+            monkeypatch.setenv("WMR_MJ_NO_COMPILE", "1")
+        laser = LaserRun(parts)
+        assert laser.reader.compiled is compiled
+        looks = []
+        for x, y, phi in poses:
+            parts.plant.reset(x, y, phi)
+            looks.append(laser.on_scan(0) or laser.reader.cast(0))
+        found[compiled] = laser, looks, np.array([s.raw for s in laser.scans])
+    laser, looks, raw = found[True]
+    assert looks == found[False][1]
+    np.testing.assert_array_equal(raw, found[False][2])
+    scans = laser.scans[1::2]  # the on_scan and the cast of each pose read the same
+    np.testing.assert_array_equal(np.array([s.raw for s in scans]), raw[::2])
+    rp = laser.replanner
+    new = [len(rp.new_hits(s)) > 0 for s in scans]
+    assert new == looks and new[:2] == [True, False]
+    assert not scans[3].hit.any()
+
+
 def test_the_laser_leaves_the_physics_as_it_was():
     """The fan lives in a twin of the plant's model: a run's log is the same bits with it."""
     logs = []

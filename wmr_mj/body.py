@@ -221,21 +221,39 @@ class Steps:
         self.cc = controller.constants if ck is not None else None
         self.sc = sensors.constants
         self.contract = ck is not None
+        self._entry: Callable | None = None  # set by `enter`
+
+    def arguments(self) -> tuple:
+        """The compiled body's arguments after k0, k1 and the tables' offset (0)."""
+        pk = self.pk
+        ref, dist, noise = self.tables
+        return (pk.constants, pk.state, pk.obs, pk.response, self.sc, self.cc, self.cs, self.x,
+                ref, dist, noise, self.buf, self.max_error, self.pos)
+
+    def enter(self, entry: Callable) -> None:
+        """Call the compiled body through `entry`, its entry point for `arguments()`' types
+        (wmr_mj/compiled_loop.py): a run that returns to Python often (a laser's scans) pays
+        for each chunk's call, which past the dispatcher and on arguments gathered once is a
+        fraction of a call through it."""
+        self._args, self._entry = self.arguments(), entry
 
     def __call__(self, k0: int, k1: int) -> str | None:
         """None if steps k0..k1-1 all ran; otherwise why the run diverged at step self.k."""
-        pk = self.pk
-        if self.compiled:
-            ref, dist, noise = self.tables
-            off = 0
+        if self._entry is not None:
+            code = self._entry(k0, k1, 0, *self._args)
         else:
-            # Rows as Python floats a chunk at a time: indexing numpy element by element costs
-            # more than the arithmetic.
-            ref, dist = self.ref[k0:k1].tolist(), self.dist[k0:k1].tolist()
-            noise, off = self.sensors.chunk(k0, k1), k0
-        code = self.fn(k0, k1, off, pk.constants, pk.state, pk.obs, pk.response, self.sc,
-                       self.cc, self.cs, self.x, ref, dist, noise, self.buf, self.max_error,
-                       self.pos)
+            pk = self.pk
+            if self.compiled:
+                ref, dist, noise = self.tables
+                off = 0
+            else:
+                # Rows as Python floats a chunk at a time: indexing numpy element by element
+                # costs more than the arithmetic.
+                ref, dist = self.ref[k0:k1].tolist(), self.dist[k0:k1].tolist()
+                noise, off = self.sensors.chunk(k0, k1), k0
+            code = self.fn(k0, k1, off, pk.constants, pk.state, pk.obs, pk.response, self.sc,
+                           self.cc, self.cs, self.x, ref, dist, noise, self.buf,
+                           self.max_error, self.pos)
         if code == DONE:
             return None
         if code == UNHEALTHY:

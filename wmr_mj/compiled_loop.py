@@ -61,7 +61,14 @@ def compile_loop(plant: Any, controller: Any, sensors: Any, ref: np.ndarray, dis
     # Compile (or load the cache) now with a zero-step chunk: inside run_loop, whose handler
     # takes ValueError for a diverged run, a compile error would pass for one.
     steps(0, 0)
+    _enter(steps)
     return steps
+
+
+def _enter(steps: Steps) -> None:
+    from wmr_mj import kernels
+
+    steps.enter(kernels.entry_point(steps.fn, (0, 0, 0, *steps.arguments())))
 
 
 def compile_callback(plant: Any, controller: Any, sensors: Any, ref: np.ndarray,
@@ -81,6 +88,7 @@ def compile_callback(plant: Any, controller: Any, sensors: Any, ref: np.ndarray,
     fn = _compiled_body(pk, sense, kernels.call_controller, None, False)
     steps = CallbackSteps(fn, plant, pk, controller, sensors, ref, dist, buf, max_error)
     steps(0, 0)  # as compile_loop's
+    _enter(steps)
     return steps
 
 
@@ -95,6 +103,28 @@ def _compiled_body(pk: Any, sense: Any, control: Any, resolve: Any, alg: bool,
                 for f in parts) + (alg,)
     fn = kernels.compile_body(body, parts, key)
     return kernels.compile_one_step(fn, parts, key) if one_step else fn
+
+
+def compile_laser(args: tuple) -> Callable[[int], int] | None:
+    """`cast(i)`: the MuJoCo laser's kernel (wmr_mj/laser_kernel.py) compiled, on `args` (all
+    its arguments after i, the model and data as their addresses) held once; None where the
+    compiled loop is unavailable (WMR_MJ_NO_COMPILE=1, the kernels do not load). The
+    arguments' arrays are kept until `cast` is dropped."""
+    if _no_compile() or not _kernels_available():
+        return None
+    from wmr_mj import kernels
+    from wmr_mj.laser_kernel import cast as kernel
+
+    fn = kernels.compile_held(kernel, ("laser_cast",))
+    address, proto, buffer = kernels.hold(args)
+    fn(0, address, proto)  # compiles or loads the cache now (a scan into row 0, cast again)
+    entry = kernels.entry_point(fn, (0, address, proto))
+
+    def cast(i: int) -> int:
+        return entry(i, address, proto)
+
+    weakref.finalize(cast, kernels.release, address, proto, buffer)
+    return cast
 
 
 _AVAILABLE: list[bool] = []
@@ -153,8 +183,7 @@ def compile_one_step(plant: Any, sensors: Any, ref: np.ndarray, dist: np.ndarray
     one(0, 0, address, proto)  # compiles or loads the cache now, as compile_loop
     # The compiled function's own entry point, past the dispatcher's type resolution: the
     # arguments' types are these, every call.
-    entry = one.overloads.get(tuple(one.typeof_pyval(a) for a in (0, 0, address, proto)))
-    call = entry.entry_point if entry is not None else one
+    call = kernels.entry_point(one, (0, 0, address, proto))
     torques, read, load = memoryview(u), pk.obs.tolist, plant.obs.load
 
     def sync() -> None:

@@ -28,6 +28,7 @@ SOURCES = (
     _PACKAGE / "body.py",
     _PACKAGE / "schema.py",
     _PACKAGE / "sensors.py",
+    _PACKAGE / "laser_kernel.py",
     _PACKAGE / "stepper.py",
     _PACKAGE / "plants" / "analytic.py",
     _PACKAGE / "plants" / "ode3.py",

@@ -55,6 +55,9 @@ _mj_step2 = numba.types.ExternalFunction("mj_step2", _void(_intp, _intp))
 # mj_forwardSkip(m, d, int skipstage, int skipsensor)
 _mj_forward_skip = numba.types.ExternalFunction("mj_forwardSkip",
                                                 _void(_intp, _intp, _intc, _intc))
+# The laser's scan (wmr_mj/laser_kernel.py): kinematics and position-stage sensors of its twin.
+_mj_kinematics = numba.types.ExternalFunction("mj_kinematics", _void(_intp, _intp))
+_mj_sensor_pos = numba.types.ExternalFunction("mj_sensorPos", _void(_intp, _intp))
 
 
 # The bindings' functions, given an implementation in compiled code: there the MuJoCo plant's
@@ -82,6 +85,18 @@ def _ov_mj_forward_skip(m, d, skipstage, skipsensor):
     if isinstance(m, numba.types.Integer):
         return lambda m, d, skipstage, skipsensor: _mj_forward_skip(m, d, skipstage,
                                                                      skipsensor)
+
+
+@overload(mujoco.mj_kinematics)
+def _ov_mj_kinematics(m, d):
+    if isinstance(m, numba.types.Integer):
+        return lambda m, d: _mj_kinematics(m, d)
+
+
+@overload(mujoco.mj_sensorPos)
+def _ov_mj_sensor_pos(m, d):
+    if isinstance(m, numba.types.Integer):
+        return lambda m, d: _mj_sensor_pos(m, d)
 
 
 @overload(write_row)
@@ -205,6 +220,28 @@ def compile_one_step(fn: Any, components: Sequence[Callable], key: tuple) -> Any
     bound = types.FunctionType(one_step.__code__, {**globals(), "body": fn}, "one_step")
     bound.__module__, bound.__qualname__ = __name__, "one_step"
     return compile_body(bound, components, (*key, "one_step"))
+
+
+def held_call(i, address, proto):
+    """`kernel(i, *arguments)` on the arguments held at `address` (bound by compile_held)."""
+    return kernel(i, *kept(address, proto))  # noqa: F821 (bound per kernel)
+
+
+def compile_held(kernel: Callable, key: tuple) -> Any:
+    """held_call compiled around the plain kernel `kernel` (cached as a loop body is, under
+    `key`): a kernel called often, between chunks, at the cost of one integer argument."""
+    bound = types.FunctionType(held_call.__code__, {**globals(), "kernel": kernel},
+                               "held_call")
+    bound.__module__, bound.__qualname__ = __name__, "held_call"
+    return compile_body(bound, [kernel], key)
+
+
+def entry_point(fn: Any, args: tuple) -> Callable:
+    """The compiled function `fn`'s own entry point for these arguments' types, past the
+    dispatcher's type resolution (which for a numba type passed as an argument costs far more
+    than a short call); `fn` itself where it has not been compiled for them."""
+    entry = fn.overloads.get(tuple(fn.typeof_pyval(a) for a in args))
+    return entry.entry_point if entry is not None else fn
 
 
 _REGISTERED: list[Callable] = []

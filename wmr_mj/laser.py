@@ -167,11 +167,15 @@ def add_to_spec(spec: Any, laser: LaserSpec, params: Any) -> None:
 
 
 class MujocoLaser:
-    """The fan of a MujocoPlant, on its twin model (module doc)."""
+    """The fan of a MujocoPlant, on its twin model (module doc). Its scans are kept as rows of
+    one table (origin, readings, directions: wmr_mj/laser_kernel.py) and made Scans when asked
+    for; a scan is read by the compiled kernel where the compiled loop is available, by the same
+    kernel run as Python elsewhere."""
 
-    def __init__(self, plant: Any, laser: LaserSpec, decorate: Any) -> None:
+    def __init__(self, plant: Any, laser: LaserSpec, decorate: Any, scans: int = 64) -> None:
         import mujoco
 
+        from wmr_mj.laser_kernel import WATCH_NONE
         from wmr_mj.model import build_model
 
         self.laser, self.plant = laser, plant
@@ -180,31 +184,76 @@ class MujocoLaser:
             raise RuntimeError("the laser's twin model has another configuration space")
         self.m, self.d = m, mujoco.MjData(m)
         a0 = int(m.sensor_adr[m.sensor(_SITE.format(0)).id])
-        s0 = int(m.site(_SITE.format(0)).id)
         # Consecutive: the sensors and sites were added in one go, in ray order.
-        self._sens = slice(a0, a0 + laser.rays)
-        self._sites = slice(s0, s0 + laser.rays)
-        self._qpos, self._src = self.d.qpos, plant.data.qpos
-        # Live views of the twin's readings and of its sites' positions and z-axes (the rays'
-        # directions: the third column of each site's rotation matrix), made once.
-        self._raw = self.d.sensordata[self._sens]
-        self._origin = self.d.site_xpos[s0, :2]
-        xmat = self.d.site_xmat.reshape(-1, 3, 3)
-        self._xz = xmat[self._sites, 0:2, 2]  # a view: basic slicing only
-        self._kinematics, self._sensor_pos = mujoco.mj_kinematics, mujoco.mj_sensorPos
+        self._site0 = int(m.site(_SITE.format(0)).id)
+        self._raw = self.d.sensordata[a0:a0 + laser.rays]
         self.dt = float(plant.dt)
+        self._rows = np.empty((max(1, int(scans)), 2 + 3 * laser.rays))
+        self._ks: list[int] = []
+        self._watch: tuple[int, np.ndarray, np.ndarray, float] = (
+            WATCH_NONE, np.zeros((1, 1), dtype=bool), np.zeros(2), 1.0)
+        self._bind()
+
+    def watch(self, far: np.ndarray | None, corner: np.ndarray | None = None,
+              per_cell: float = 1.0) -> None:
+        """What `cast` looks for in each scan: a hit in a cell where `far` (a boolean grid,
+        row y, column x, its cell (0, 0) at `corner`, `per_cell` cells a metre) is True; with
+        `far` None, any hit."""
+        from wmr_mj.laser_kernel import WATCH_ANY, WATCH_GRID
+
+        if far is None:
+            self._watch = (WATCH_ANY, np.zeros((1, 1), dtype=bool), np.zeros(2), 1.0)
+        else:
+            self._watch = (WATCH_GRID, np.ascontiguousarray(far, dtype=bool),
+                           np.asarray(corner, dtype=float), float(per_cell))
+        self._bind()
+
+    def _bind(self) -> None:
+        """The kernel's call: compiled with its arguments held (wmr_mj/kernels.py), or as
+        Python on the bindings' objects."""
+        from wmr_mj.compiled_loop import compile_laser
+        from wmr_mj.laser_kernel import cast
+
+        m, d = self.m, self.d
+        watch, far, corner, per_cell = self._watch
+        rest = (self.plant.data.qpos, d.qpos, self._raw, d.site_xpos, d.site_xmat,
+                self._site0, self.laser.range, self._rows, watch, far, corner, per_cell)
+        call = compile_laser((m._address, d._address, *rest))
+        self.compiled = call is not None
+        if call is None:
+            def call(i: int, args: tuple = (m, d, *rest)) -> int:
+                return cast(i, *args)
+        self._cast = call
+
+    def cast(self, k: int) -> bool:
+        """Read the scan of the plant's present configuration (before step k) into the next
+        row; whether a hit in it is one `watch` asks for."""
+        i = len(self._ks)
+        if i == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+            self._bind()
+        self._ks.append(k)
+        return self._cast(i) != 0
+
+    def scan(self, i: int) -> Scan:
+        """Scan i (the i-th cast) as a Scan (its arrays views of the table's row)."""
+        row, n, k = self._rows[i], self.laser.rays, self._ks[i]
+        raw = row[2:2 + n]
+        rng = self.laser.range
+        return Scan(k, k * self.dt, row[:2], row[2 + n:].reshape(n, 2), raw,
+                    (raw >= 0.0) & (raw < rng), rng)
 
     def read(self, k: int) -> Scan:
         """The scan of the plant's present configuration (before step k)."""
-        m, d = self.m, self.d
-        self._qpos[:] = self._src
-        self._kinematics(m, d)
-        self._sensor_pos(m, d)
-        rng = self.laser.range
-        raw = self._raw.copy()
-        # -1: nothing on the ray; the cutoff clamps a farther hit to the range.
-        hit = (raw >= 0.0) & (raw < rng)
-        return Scan(k, k * self.dt, self._origin.copy(), self._xz.copy(), raw, hit, rng)
+        self.cast(k)
+        return self.scan(len(self._ks) - 1)
+
+    def __len__(self) -> int:
+        return len(self._ks)
+
+    def scans(self) -> list[Scan]:
+        """Every scan cast so far, in order."""
+        return [self.scan(i) for i in range(len(self._ks))]
 
 
 # --------------------------------------------------------------------------------------------

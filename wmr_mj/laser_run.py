@@ -40,13 +40,14 @@ class LaserRun:
             from wmr_mj.build import _decorate
 
             self.reader: Any = MujocoLaser(parts.plant, laser,
-                                           _decorate(parts.environment, laser, parts.params))
+                                           _decorate(parts.environment, laser, parts.params),
+                                           scans=-(-int(parts.n) // laser.period))
         else:
             self.reader = AnalyticLaser(laser, parts.params, parts.environment,
                                         parts.plant.dt)
         self.mujoco = sc["plant"] == "mujoco"
         self.plant = parts.plant
-        self.scans: list[Scan] = []
+        self._scans: list[Scan] = []  # the analytic plant's (MuJoCo's stay in its reader)
         self.replanner: Replanner | None = None
         env_map = _map_of(parts.environment)
         if sc["trajectory"]["name"] == "planned" and env_map is not None:
@@ -55,17 +56,30 @@ class LaserRun:
                 env_map, _goal(sc, env_map), float(sc["trajectory"].get("margin", 0.5)),
                 float(parts.params.chassis_half_width), parts.ref, parts.plant.dt, cruise,
                 accel, laser.range)
+            if self.mujoco:
+                far = self.replanner.far_cells()
+                self.reader.watch(*(far if far is not None else (None,)))
 
     def on_scan(self, k: int) -> None:
-        """run_loop's `on_scan`: the scan before step k, and what the re-planner makes of it."""
+        """run_loop's `on_scan`: the scan before step k, and what the re-planner makes of it.
+        On MuJoCo the scan stays in the reader's table unless it shows a hit that may be new
+        (or the last re-plan failed): the re-planner would find nothing else in it."""
+        rp = self.replanner
         if self.mujoco:
-            scan = self.reader.read(k)
-        else:
-            x, y, phi = self.plant.state[:3]
-            scan = self.reader.read(k, x, y, phi)
-        self.scans.append(scan)
-        if self.replanner is not None:
-            self.replanner(scan)
+            look = self.reader.cast(k)
+            if rp is not None and (look or rp.retrying):
+                rp(self.reader.scan(len(self.reader) - 1))
+            return
+        x, y, phi = self.plant.state[:3]
+        scan = self.reader.read(k, x, y, phi)
+        self._scans.append(scan)
+        if rp is not None:
+            rp(scan)
+
+    @property
+    def scans(self) -> list[Scan]:
+        """Every scan of the run so far, in order."""
+        return self.reader.scans() if self.mujoco else self._scans
 
     @property
     def replans(self) -> int:
@@ -76,7 +90,8 @@ class LaserRun:
         log = self.replanner.log if self.replanner is not None else None
         secs = log.plan_seconds if log is not None else []
         return {"rays": self.laser.rays, "fov": self.laser.fov, "range": self.laser.range,
-                "rate": self.laser.rate, "scans": len(self.scans),
+                "rate": self.laser.rate,
+                "scans": len(self.reader) if self.mujoco else len(self._scans),
                 "replanning": self.replanner is not None,
                 "replan_failures": [{"t": t, "reason": why} for t, why in log.failures]
                 if log is not None else [],

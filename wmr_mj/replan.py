@@ -100,6 +100,19 @@ class Replanner:
     def replans(self) -> int:
         return len(self.log.paths)
 
+    @property
+    def retrying(self) -> bool:
+        """The last re-plan failed: the next scan is looked at whatever it shows."""
+        return self._retry
+
+    def far_cells(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """(the padded grid of cells far from every known shape, its corner, cells per metre):
+        a scan none of whose hits falls in a far cell shows nothing new (new_hits finds none),
+        and needs no look. None where the map has no grid: then any hit needs one."""
+        if self._far is None:
+            return None
+        return self._far, self._origin, self._per_cell
+
     def new_hits(self, scan: Scan) -> np.ndarray:
         """The scan's hits off every shape the planner knows (h, 2)."""
         if not scan.hit.any():
