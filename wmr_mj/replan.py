@@ -195,10 +195,15 @@ class Replanner:
         old = self.ref[k::self._stride, :2]
         xy = blend(old, xy, float(np.clip(BLEND_FRACTION * near, BLEND_MIN, BLEND_MAX)))
         path = Retimed(xy, heading, v0, self.cruise, self.accel)
-        rows = path.tabulate(np.arange(len(self.ref) - k) * self.dt)
+        t = np.arange(len(self.ref) - k) * self.dt
+        # Tabulated up to the first row at rest on the goal: the speed plan clamps every later
+        # time to its end, so each later row is that one (the table often runs far beyond).
+        moving = min(len(t), int(np.searchsorted(t, path.speed.duration)) + 1)
+        rows = path.tabulate(t[:moving])
         # The heading continues the present one's unwrapping.
         rows[:, PSI] += 2 * math.pi * round((heading - rows[0, PSI]) / (2 * math.pi))
-        self.ref[k:] = rows
+        self.ref[k:k + moving] = rows
+        self.ref[k + moving:] = rows[-1]
         elapsed = time.perf_counter() - t0
         self.log.plan_seconds.append(elapsed)
         self.log.paths.append(Replanned(k, k * self.dt, path.xy(), path.length, elapsed))
