@@ -145,6 +145,12 @@ class Grid:
         return out
 
     @cached_property
+    def walled(self) -> np.ndarray:
+        """`occupied` with a border of occupied cells all round: cell (ix, iy) at [iy + 1,
+        ix + 1], and any cell off the map, clipped onto the border, occupied."""
+        return np.pad(self.occupied, 1, constant_values=True)
+
+    @cached_property
     def distance_map(self) -> np.ndarray:
         """Metres from each cell centre to the nearest occupied cell centre (0 on occupied cells).
 

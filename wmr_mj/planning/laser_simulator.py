@@ -183,10 +183,10 @@ def cast_rays(grid: Grid, origin: np.ndarray, angles: np.ndarray,
     k = np.arange(1, math.ceil(limit) + 3, dtype=float)[None, :]
     fx, fy = math.floor(o[0]), math.floor(o[1])
     with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(dx > 0, (fx + k - o[0]) / dx,
-                      np.where(dx < 0, (fx + 1 - k - o[0]) / dx, np.inf))
-        ty = np.where(dy > 0, (fy + k - o[1]) / dy,
-                      np.where(dy < 0, (fy + 1 - k - o[1]) / dy, np.inf))
+        # The crossing's numerator chosen first, then one division (a ray along an axis never
+        # crosses the walls across it).
+        tx = np.where(dx == 0, np.inf, np.where(dx > 0, fx + k - o[0], fx + 1 - k - o[0]) / dx)
+        ty = np.where(dy == 0, np.inf, np.where(dy > 0, fy + k - o[1], fy + 1 - k - o[1]) / dy)
     t = np.sort(np.concatenate([np.zeros((len(angles), 1)), tx, ty], axis=1), axis=1)
     t_next = np.concatenate([t[:, 1:], np.full((len(angles), 1), np.inf)], axis=1)
     t_mid = np.where(np.isfinite(t_next), 0.5 * (t + t_next), t + 0.5)
@@ -194,9 +194,8 @@ def cast_rays(grid: Grid, origin: np.ndarray, angles: np.ndarray,
     ix = np.floor(o[0] + t_mid * dx).astype(np.int64)
     iy = np.floor(o[1] + t_mid * dy).astype(np.int64)
     ny, nx = grid.shape
-    on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-    occ = np.ones(t.shape, dtype=bool)
-    occ[on] = grid.occupied[iy[on], ix[on]]
+    # Off the map is occupied: the cells clipped onto the walled grid's border.
+    occ = grid.walled[np.clip(iy, -1, ny) + 1, np.clip(ix, -1, nx) + 1]
     stop = occ & (t <= limit)
     hit = stop.any(axis=1)
     first = np.argmax(stop, axis=1)
@@ -382,7 +381,8 @@ def _explore(grid: Grid, route: Any, cfg: PlannerConfig, start: np.ndarray, goal
         ranges, hit = cast_rays(grid, p, angles, cfg.max_range)
         directions = np.column_stack([np.cos(angles), np.sin(angles)])
         ends = p + ranges[:, None] * directions
-        rays.extend((p.copy(), e) for e in ends)
+        here = p.copy()  # one origin for the node's rays
+        rays.extend((here, e) for e in ends)
 
         # 2. Candidates: one step along each steerable ray the laser found free for that far.
         along_ray = steerable & (ranges >= cfg.step)
@@ -391,8 +391,9 @@ def _explore(grid: Grid, route: Any, cfg: PlannerConfig, start: np.ndarray, goal
         turn = np.abs(offsets[along_ray])
         hits = ends[hit]
         admissible = _segments_clear(grid, p, cand, required)
-        if len(hits):
-            admissible &= _min_distance(cand, hits) >= required
+        to_hits = _min_distance(cand, hits) if len(hits) else None
+        if to_hits is not None:
+            admissible &= to_hits >= required
         admissible &= route.legal(p, cand)
         progress = route.progress(p, cand)
         admissible &= progress > 1e-6 * cfg.step  # every node must advance along the route
@@ -410,8 +411,8 @@ def _explore(grid: Grid, route: Any, cfg: PlannerConfig, start: np.ndarray, goal
         score = (progress - cfg.lane_weight * route.lane_error(ahead) - cfg.turn_weight * turn)
         if route.clearance_weight > 0:
             clear = grid.clearance(cand)
-            if len(hits):
-                clear = np.minimum(clear, _min_distance(cand, hits))
+            if to_hits is not None:
+                clear = np.minimum(clear, to_hits)
             score = score + route.clearance_weight * np.clip(clear - required, 0.0,
                                                              cfg.clearance_cap)
         best = int(np.argmax(np.where(admissible, score, -np.inf)))
