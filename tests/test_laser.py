@@ -60,6 +60,13 @@ def test_laser_replans_around_the_unmapped_pillar_on_the_analytic_plant(analytic
     step = np.hypot(*(ref[k, [X, Y]] - ref[k - 1, [X, Y]]))
     assert step == pytest.approx(speed * dt, rel=1e-2)
     assert np.hypot(*(ref[k, [VX, VY]] - ref[k - 1, [VX, VY]])) < 1e-3
+    # The last re-planned reference comes to rest on the goal and stays there to the run's end.
+    rest = np.flatnonzero(np.hypot(ref[:, VX], ref[:, VY]) == 0.0)
+    rest = rest[rest > o.laser["paths"][-1].k]
+    assert len(rest)
+    assert np.array_equal(rest, np.arange(rest[0], len(ref)))
+    assert (ref[rest] == ref[-1]).all() and not ref[-1, 4:6].any()
+    assert np.hypot(*(ref[-1, [X, Y]] - np.array(HALL["goal"]))) < 1e-6
 
 
 def test_without_the_laser_the_same_run_drives_into_the_pillar(analytic_runs):
