@@ -113,13 +113,16 @@ def test_mujoco_rangefinders_read_the_exact_distance_to_the_shapes():
     assert mount(parts.params)[1] > parts.params.r
 
 
+@pytest.mark.parametrize("plant", ["mujoco", "analytic"])
 def test_the_compiled_scan_reads_the_same_bits_and_flags_exactly_the_scans_with_new_hits(
-        monkeypatch):
-    """A MuJoCo scan is read by a compiled kernel, and only a scan it flags goes to the
-    re-planner: the flag must be what the re-planner's own test finds."""
+        plant, monkeypatch):
+    """A scan is read by a compiled kernel, and only a scan it flags goes to the re-planner:
+    the flag must be what the re-planner's own test finds. Where the compiled loop is
+    unavailable the readings are the same bits (MuJoCo's kernel run as Python, the analytic
+    plant's ShapeCaster) and the flag never misses a scan with new hits."""
     from wmr_mj.laser_run import LaserRun
 
-    parts = build(_scenario("mujoco", True, duration=1.0))
+    parts = build(_scenario(plant, True, duration=1.0))
     # Facing the unmapped pillar (new hits), facing the hall's end wall (known hits only),
     # askew towards the pillar's edge, and nothing within range.
     poses = ((2.2, 0.0, 0.0), (8.0, 0.0, 0.0), (3.0, -0.9, 0.4), (2.5, 0.0, math.pi))
@@ -132,16 +135,18 @@ def test_the_compiled_scan_reads_the_same_bits_and_flags_exactly_the_scans_with_
         looks = []
         for x, y, phi in poses:
             parts.plant.reset(x, y, phi)
-            looks.append(laser.on_scan(0) or laser.reader.cast(0))
-        found[compiled] = laser, looks, np.array([s.raw for s in laser.scans])
-    laser, looks, raw = found[True]
-    assert looks == found[False][1]
-    np.testing.assert_array_equal(raw, found[False][2])
-    scans = laser.scans[1::2]  # the on_scan and the cast of each pose read the same
-    np.testing.assert_array_equal(np.array([s.raw for s in scans]), raw[::2])
+            laser.on_scan(0)
+            looks.append(laser.reader.cast(0))
+        rows = np.array([np.concatenate([s.origin, s.raw, s.dirs.ravel()]) for s in laser.scans])
+        found[compiled] = laser, looks, rows
+    laser, looks, rows = found[True]
+    np.testing.assert_array_equal(rows, found[False][2])
+    np.testing.assert_array_equal(rows[1::2], rows[::2])  # on_scan's and cast's, each pose
+    scans = laser.scans[1::2]
     rp = laser.replanner
     new = [len(rp.new_hits(s)) > 0 for s in scans]
     assert new == looks and new[:2] == [True, False]
+    assert all(a or not b for a, b in zip(found[False][1], new, strict=True))
     assert not scans[3].hit.any()
 
 

@@ -105,17 +105,16 @@ def _compiled_body(pk: Any, sense: Any, control: Any, resolve: Any, alg: bool,
     return kernels.compile_one_step(fn, parts, key) if one_step else fn
 
 
-def compile_laser(args: tuple) -> Callable[[int], int] | None:
-    """`cast(i)`: the MuJoCo laser's kernel (wmr_mj/laser_kernel.py) compiled, on `args` (all
-    its arguments after i, the model and data as their addresses) held once; None where the
+def compile_laser(kernel: Callable, args: tuple) -> Callable[[int], int] | None:
+    """`cast(i)`: a laser's kernel (wmr_mj/laser_kernel.py) compiled, on `args` (all its
+    arguments after i, a MuJoCo model and data as their addresses) held once; None where the
     compiled loop is unavailable (WMR_MJ_NO_COMPILE=1, the kernels do not load). The
     arguments' arrays are kept until `cast` is dropped."""
     if _no_compile() or not _kernels_available():
         return None
     from wmr_mj import kernels
-    from wmr_mj.laser_kernel import cast as kernel
 
-    fn = kernels.compile_held(kernel, ("laser_cast",))
+    fn = kernels.compile_held(kernel, (f"laser.{kernel.__qualname__}",))
     address, proto, buffer = kernels.hold(args)
     fn(0, address, proto)  # compiles or loads the cache now (a scan into row 0, cast again)
     entry = kernels.entry_point(fn, (0, address, proto))

@@ -166,33 +166,29 @@ def add_to_spec(spec: Any, laser: LaserSpec, params: Any) -> None:
         sensor.cutoff = laser.range
 
 
-class MujocoLaser:
-    """The fan of a MujocoPlant, on its twin model (module doc). Its scans are kept as rows of
-    one table (origin, readings, directions: wmr_mj/laser_kernel.py) and made Scans when asked
-    for; a scan is read by the compiled kernel where the compiled loop is available, by the same
-    kernel run as Python elsewhere."""
+class _Table:
+    """The scans of one fan, kept as rows of one table (origin, readings, directions:
+    wmr_mj/laser_kernel.py) and made Scans when asked for. A scan is read by a kernel, compiled
+    with its arguments held where the compiled loop is available (wmr_mj/compiled_loop.py,
+    compile_laser), run as Python elsewhere."""
 
-    def __init__(self, plant: Any, laser: LaserSpec, decorate: Any, scans: int = 64) -> None:
-        import mujoco
+    laser: LaserSpec
+    dt: float
 
+    def _start(self, scans: int) -> None:
         from wmr_mj.laser_kernel import WATCH_NONE
-        from wmr_mj.model import build_model
 
-        self.laser, self.plant = laser, plant
-        m = build_model(plant.params, timestep=plant.dt, decorate=decorate)
-        if m.nq != plant.model.nq:
-            raise RuntimeError("the laser's twin model has another configuration space")
-        self.m, self.d = m, mujoco.MjData(m)
-        a0 = int(m.sensor_adr[m.sensor(_SITE.format(0)).id])
-        # Consecutive: the sensors and sites were added in one go, in ray order.
-        self._site0 = int(m.site(_SITE.format(0)).id)
-        self._raw = self.d.sensordata[a0:a0 + laser.rays]
-        self.dt = float(plant.dt)
-        self._rows = np.empty((max(1, int(scans)), 2 + 3 * laser.rays))
+        self._rows = np.empty((max(1, int(scans)), 2 + 3 * self.laser.rays))
         self._ks: list[int] = []
         self._watch: tuple[int, np.ndarray, np.ndarray, float] = (
             WATCH_NONE, np.zeros((1, 1), dtype=bool), np.zeros(2), 1.0)
+        self.watching = False
         self._bind()
+
+    def _kernel(self) -> tuple[Any, tuple, tuple]:
+        """(the kernel, its arguments between i and the table for compiled code, the same for
+        Python)."""
+        raise NotImplementedError
 
     def watch(self, far: np.ndarray | None, corner: np.ndarray | None = None,
               per_cell: float = 1.0) -> None:
@@ -201,6 +197,7 @@ class MujocoLaser:
         `far` None, any hit."""
         from wmr_mj.laser_kernel import WATCH_ANY, WATCH_GRID
 
+        self.watching = True
         if far is None:
             self._watch = (WATCH_ANY, np.zeros((1, 1), dtype=bool), np.zeros(2), 1.0)
         else:
@@ -209,25 +206,20 @@ class MujocoLaser:
         self._bind()
 
     def _bind(self) -> None:
-        """The kernel's call: compiled with its arguments held (wmr_mj/kernels.py), or as
-        Python on the bindings' objects."""
         from wmr_mj.compiled_loop import compile_laser
-        from wmr_mj.laser_kernel import cast
 
-        m, d = self.m, self.d
-        watch, far, corner, per_cell = self._watch
-        rest = (self.plant.data.qpos, d.qpos, self._raw, d.site_xpos, d.site_xmat,
-                self._site0, self.laser.range, self._rows, watch, far, corner, per_cell)
-        call = compile_laser((m._address, d._address, *rest))
+        kernel, fast, slow = self._kernel()
+        tail = (self.laser.range, self._rows, *self._watch)
+        call = compile_laser(kernel, (*fast, *tail))
         self.compiled = call is not None
         if call is None:
-            def call(i: int, args: tuple = (m, d, *rest)) -> int:
-                return cast(i, *args)
+            def call(i: int, args: tuple = (*slow, *tail)) -> int:
+                return kernel(i, *args)
         self._cast = call
 
     def cast(self, k: int) -> bool:
-        """Read the scan of the plant's present configuration (before step k) into the next
-        row; whether a hit in it is one `watch` asks for."""
+        """Read the scan before step k into the next row; whether a hit in it is one `watch`
+        asks for."""
         i = len(self._ks)
         if i == len(self._rows):
             self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
@@ -243,17 +235,45 @@ class MujocoLaser:
         return Scan(k, k * self.dt, row[:2], row[2 + n:].reshape(n, 2), raw,
                     (raw >= 0.0) & (raw < rng), rng)
 
-    def read(self, k: int) -> Scan:
-        """The scan of the plant's present configuration (before step k)."""
-        self.cast(k)
-        return self.scan(len(self._ks) - 1)
-
     def __len__(self) -> int:
         return len(self._ks)
 
     def scans(self) -> list[Scan]:
         """Every scan cast so far, in order."""
         return [self.scan(i) for i in range(len(self._ks))]
+
+
+class MujocoLaser(_Table):
+    """The fan of a MujocoPlant, on its twin model (module doc)."""
+
+    def __init__(self, plant: Any, laser: LaserSpec, decorate: Any, scans: int = 64) -> None:
+        import mujoco
+
+        from wmr_mj.model import build_model
+
+        self.laser, self.plant = laser, plant
+        m = build_model(plant.params, timestep=plant.dt, decorate=decorate)
+        if m.nq != plant.model.nq:
+            raise RuntimeError("the laser's twin model has another configuration space")
+        self.m, self.d = m, mujoco.MjData(m)
+        a0 = int(m.sensor_adr[m.sensor(_SITE.format(0)).id])
+        # Consecutive: the sensors and sites were added in one go, in ray order.
+        self._site0 = int(m.site(_SITE.format(0)).id)
+        self._raw = self.d.sensordata[a0:a0 + laser.rays]
+        self.dt = float(plant.dt)
+        self._start(scans)
+
+    def _kernel(self) -> tuple[Any, tuple, tuple]:
+        from wmr_mj.laser_kernel import cast
+
+        m, d = self.m, self.d
+        rest = (self.plant.data.qpos, d.qpos, self._raw, d.site_xpos, d.site_xmat, self._site0)
+        return cast, (m._address, d._address, *rest), (m, d, *rest)
+
+    def read(self, k: int) -> Scan:
+        """The scan of the plant's present configuration (before step k)."""
+        self.cast(k)
+        return self.scan(len(self._ks) - 1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -326,20 +346,56 @@ class ShapeCaster:
         return np.where(best <= max_range, best, np.inf)
 
 
-class AnalyticLaser:
-    """The fan on the ideal model: rays from the pose of the log's row k."""
+class AnalyticLaser(_Table):
+    """The fan on the ideal model: rays from A's pose (set by `aim`), cast exactly on the
+    environment's shapes: compiled, ShapeCaster's operations ray by ray (wmr_mj/laser_kernel.py,
+    cast_shapes); where the compiled loop is unavailable, ShapeCaster itself (numpy's, faster
+    than the kernel as Python), which gives the same readings (tests/test_laser.py) and asks to
+    look at every scan with a hit."""
 
-    def __init__(self, laser: LaserSpec, params: Any, environment: Any, dt: float) -> None:
+    def __init__(self, laser: LaserSpec, params: Any, environment: Any, dt: float,
+                 scans: int = 64) -> None:
         self.laser, self.dt = laser, float(dt)
         self.ahead, z = mount(params)
         self.caster = ShapeCaster(shapes_of(environment), float(params.r) + z)
         self.offsets = laser.offsets
+        self._pose = np.zeros(3)
+        self._start(scans)
+
+    def _kernel(self) -> tuple[Any, tuple, tuple]:
+        from wmr_mj.laser_kernel import cast_shapes
+
+        c = self.caster
+        args = (self._pose, self.ahead, np.ascontiguousarray(self.offsets, dtype=float), c.cc,
+                c.cr, c.bc, c.bh, c.bcos, c.bsin)
+        return cast_shapes, args, args
+
+    def _bind(self) -> None:
+        super()._bind()
+        if not self.compiled:
+            self._cast = self._numpy_cast
+
+    def _numpy_cast(self, i: int) -> int:
+        p, n, rng = self._pose, self.laser.rays, self.laser.range
+        x, y, phi = float(p[0]), float(p[1]), float(p[2])
+        origin = np.array([x + self.ahead * math.cos(phi), y + self.ahead * math.sin(phi)])
+        angles = phi + self.offsets
+        d = self.caster.cast(origin, angles, rng)
+        hit = d < rng
+        row = self._rows[i]
+        row[:2] = origin
+        row[2:2 + n] = np.where(hit, d, -1.0)
+        dirs = row[2 + n:].reshape(n, 2)
+        dirs[:, 0], dirs[:, 1] = np.cos(angles), np.sin(angles)
+        return int(self.watching and bool(hit.any()))
+
+    def aim(self, x: float, y: float, phi: float) -> None:
+        """A's pose for the next cast."""
+        p = self._pose
+        p[0], p[1], p[2] = x, y, phi
 
     def read(self, k: int, x: float, y: float, phi: float) -> Scan:
         """The scan from A's pose (x, y, phi) before step k."""
-        origin = np.array([x + self.ahead * math.cos(phi), y + self.ahead * math.sin(phi)])
-        angles = phi + self.offsets
-        d = self.caster.cast(origin, angles, self.laser.range)
-        hit = d < self.laser.range
-        dirs = np.column_stack([np.cos(angles), np.sin(angles)])
-        return Scan(k, k * self.dt, origin, dirs, np.where(hit, d, -1.0), hit, self.laser.range)
+        self.aim(x, y, phi)
+        self.cast(k)
+        return self.scan(len(self._ks) - 1)

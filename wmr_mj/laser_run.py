@@ -44,10 +44,9 @@ class LaserRun:
                                            scans=-(-int(parts.n) // laser.period))
         else:
             self.reader = AnalyticLaser(laser, parts.params, parts.environment,
-                                        parts.plant.dt)
+                                        parts.plant.dt, scans=-(-int(parts.n) // laser.period))
         self.mujoco = sc["plant"] == "mujoco"
         self.plant = parts.plant
-        self._scans: list[Scan] = []  # the analytic plant's (MuJoCo's stay in its reader)
         self.replanner: Replanner | None = None
         env_map = _map_of(parts.environment)
         if sc["trajectory"]["name"] == "planned" and env_map is not None:
@@ -56,30 +55,25 @@ class LaserRun:
                 env_map, _goal(sc, env_map), float(sc["trajectory"].get("margin", 0.5)),
                 float(parts.params.chassis_half_width), parts.ref, parts.plant.dt, cruise,
                 accel, laser.range)
-            if self.mujoco:
-                far = self.replanner.far_cells()
-                self.reader.watch(*(far if far is not None else (None,)))
+            far = self.replanner.far_cells()
+            self.reader.watch(*(far if far is not None else (None,)))
 
     def on_scan(self, k: int) -> None:
         """run_loop's `on_scan`: the scan before step k, and what the re-planner makes of it.
-        On MuJoCo the scan stays in the reader's table unless it shows a hit that may be new
-        (or the last re-plan failed): the re-planner would find nothing else in it."""
-        rp = self.replanner
-        if self.mujoco:
-            look = self.reader.cast(k)
-            if rp is not None and (look or rp.retrying):
-                rp(self.reader.scan(len(self.reader) - 1))
-            return
-        x, y, phi = self.plant.state[:3]
-        scan = self.reader.read(k, x, y, phi)
-        self._scans.append(scan)
-        if rp is not None:
-            rp(scan)
+        The scan stays in the reader's table unless it shows a hit that may be new (or the last
+        re-plan failed): the re-planner would find nothing else in it."""
+        reader, rp = self.reader, self.replanner
+        if not self.mujoco:
+            x, y, phi = self.plant.state[:3]
+            reader.aim(x, y, phi)
+        if reader.cast(k) or (rp is not None and rp.retrying):
+            if rp is not None:
+                rp(reader.scan(len(reader) - 1))
 
     @property
     def scans(self) -> list[Scan]:
         """Every scan of the run so far, in order."""
-        return self.reader.scans() if self.mujoco else self._scans
+        return self.reader.scans()
 
     @property
     def replans(self) -> int:
@@ -91,7 +85,7 @@ class LaserRun:
         secs = log.plan_seconds if log is not None else []
         return {"rays": self.laser.rays, "fov": self.laser.fov, "range": self.laser.range,
                 "rate": self.laser.rate,
-                "scans": len(self.reader) if self.mujoco else len(self._scans),
+                "scans": len(self.reader),
                 "replanning": self.replanner is not None,
                 "replan_failures": [{"t": t, "reason": why} for t, why in log.failures]
                 if log is not None else [],
