@@ -21,8 +21,8 @@ _PACKAGE = Path(__file__).resolve().parent
 _CONTROLLERS = Path(find_spec("wmr_mj.controllers").submodule_search_locations[0])
 # Every module whose functions a compiled loop body of the built-in components holds (the body,
 # the layouts, the plants', the sensor model's and the controllers' kernels and what they call),
-# and the module that compiles them. A body with a kernel from any other file is not cached
-# (wmr_mj/kernels.py).
+# the laser's scan kernels, and the module that compiles them. A body with a kernel from any
+# other file is not cached (wmr_mj/kernels.py).
 SOURCES = (
     _PACKAGE / "kernels.py",
     _PACKAGE / "body.py",

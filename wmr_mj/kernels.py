@@ -1,6 +1,7 @@
 """numba's side of the compiled loop: it compiles the loop body (wmr_mj/body.py) together with
-the components' kernels (docs/api.md, "Fast controllers: the kernel contract"), and binds the
-mj_* calls of the MuJoCo plant's kernel to MuJoCo's C entry points.
+the components' kernels (docs/api.md, "Fast controllers: the kernel contract"), compiles the
+laser's scan kernels (wmr_mj/laser_kernel.py), and binds the mj_* calls of the MuJoCo plant's
+and laser's kernels to MuJoCo's C entry points.
 
 Nothing here is a copy of a component's code: the body and every kernel are plain Python, run
 as they are by the Python loop and compiled as they are here. Compiled code calls the same

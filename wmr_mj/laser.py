@@ -14,7 +14,9 @@ yawed rectangles standing on the floor, those taller than the laser's height) fr
 model's pose: the readings MuJoCo gives, to its ray-casting rounding.
 
 A scan at step k is of the state step k starts from (time k dt); the loop asks for it before
-step k (wmr_mj/loop.py, `on_scan`).
+step k (wmr_mj/loop.py, `on_scan`). Either fan reads a scan with one call of its kernel
+(wmr_mj/laser_kernel.py, compiled where the compiled loop is available) into a row of its table;
+Scans are made from the rows when asked for.
 """
 
 from __future__ import annotations
