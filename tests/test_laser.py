@@ -60,6 +60,13 @@ def test_laser_replans_around_the_unmapped_pillar_on_the_analytic_plant(analytic
     step = np.hypot(*(ref[k, [X, Y]] - ref[k - 1, [X, Y]]))
     assert step == pytest.approx(speed * dt, rel=1e-2)
     assert np.hypot(*(ref[k, [VX, VY]] - ref[k - 1, [VX, VY]])) < 1e-3
+    # The last re-planned reference comes to rest on the goal and stays there to the run's end.
+    rest = np.flatnonzero(np.hypot(ref[:, VX], ref[:, VY]) == 0.0)
+    rest = rest[rest > o.laser["paths"][-1].k]
+    assert len(rest)
+    assert np.array_equal(rest, np.arange(rest[0], len(ref)))
+    assert (ref[rest] == ref[-1]).all() and not ref[-1, 4:6].any()
+    assert np.hypot(*(ref[-1, [X, Y]] - np.array(HALL["goal"]))) < 1e-6
 
 
 def test_without_the_laser_the_same_run_drives_into_the_pillar(analytic_runs):
@@ -104,6 +111,43 @@ def test_mujoco_rangefinders_read_the_exact_distance_to_the_shapes():
         np.testing.assert_allclose(analytic.dist, scan.dist, atol=5e-3)
     # The fan stands clear of the robot: nothing is hit in an empty hall.
     assert mount(parts.params)[1] > parts.params.r
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "analytic"])
+def test_the_compiled_scan_reads_the_same_bits_and_flags_exactly_the_scans_with_new_hits(
+        plant, monkeypatch):
+    """A scan is read by a compiled kernel, and only a scan it flags goes to the re-planner:
+    the flag must be what the re-planner's own test finds. Where the compiled loop is
+    unavailable the readings are the same bits (MuJoCo's kernel run as Python, the analytic
+    plant's ShapeCaster) and the flag never misses a scan with new hits."""
+    from wmr_mj.laser_run import LaserRun
+
+    parts = build(_scenario(plant, True, duration=1.0))
+    # Facing the unmapped pillar (new hits), facing the hall's end wall (known hits only),
+    # askew towards the pillar's edge, and nothing within range.
+    poses = ((2.2, 0.0, 0.0), (8.0, 0.0, 0.0), (3.0, -0.9, 0.4), (2.5, 0.0, math.pi))
+    found = {}
+    for compiled in (True, False):
+        if not compiled:
+            monkeypatch.setenv("WMR_MJ_NO_COMPILE", "1")
+        laser = LaserRun(parts)
+        assert laser.reader.compiled is compiled
+        looks = []
+        for x, y, phi in poses:
+            parts.plant.reset(x, y, phi)
+            laser.on_scan(0)
+            looks.append(laser.reader.cast(0))
+        rows = np.array([np.concatenate([s.origin, s.raw, s.dirs.ravel()]) for s in laser.scans])
+        found[compiled] = laser, looks, rows
+    laser, looks, rows = found[True]
+    np.testing.assert_array_equal(rows, found[False][2])
+    np.testing.assert_array_equal(rows[1::2], rows[::2])  # on_scan's and cast's, each pose
+    scans = laser.scans[1::2]
+    rp = laser.replanner
+    new = [len(rp.new_hits(s)) > 0 for s in scans]
+    assert new == looks and new[:2] == [True, False]
+    assert all(a or not b for a, b in zip(found[False][1], new, strict=True))
+    assert not scans[3].hit.any()
 
 
 def test_the_laser_leaves_the_physics_as_it_was():
