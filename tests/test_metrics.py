@@ -63,4 +63,9 @@ def test_min_clearance_equals_every_outline_point_on_a_map_of_many_shapes():
                                     rng.uniform(-np.pi, np.pi, 500)])
             brute = float(distance(footprint_points(pose, *footprint).reshape(-1, 2)).min())
             assert min_footprint_clearance(distance, pose, footprint) == brute
+        # A smooth drive past the shapes: most poses are left out, the minimum is the same.
+        t = np.linspace(0.0, 2 * np.pi, 4001)
+        pose = np.column_stack([6 * np.cos(t), 4 * np.sin(t), t + np.pi / 2])
+        brute = float(distance(footprint_points(pose, *footprint).reshape(-1, 2)).min())
+        assert min_footprint_clearance(distance, pose, footprint) == brute
     assert min_footprint_clearance(distance, np.zeros((0, 3)), footprint) is None

@@ -58,28 +58,37 @@ def footprint_points(pose: np.ndarray, rear: float, front: float, half_width: fl
 
 
 def min_footprint_clearance(clearance: Callable[[np.ndarray], np.ndarray], pose: np.ndarray,
-                            footprint: tuple[float, float, float]) -> float | None:
+                            footprint: tuple[float, float, float], stride: int = 50
+                            ) -> float | None:
     """The least `clearance` over the chassis outline (footprint_points) at every pose (n, 3);
     None without a pose.
 
-    The same value as the minimum over every outline point, without evaluating most of them:
-    `clearance` is a distance to a set, so it changes by at most the distance moved, and every
-    outline point lies within `reach` of the pose's A. A pose whose A is farther than
-    reach + best from everything cannot hold the minimum; only the outlines of the others are
-    evaluated. (On a map of many shapes the whole outline costs seconds per run.)"""
+    The same value as the minimum over every outline point, without evaluating most of them
+    (on a map of many shapes the whole outline costs seconds per run). `clearance` is a
+    distance to a set, so it changes by at most the distance moved, and between two poses no
+    outline point moves more than A does plus `reach` times the turn. The outlines of every
+    `stride`-th pose give an upper bound on the minimum and, for each pose, a lower bound from
+    the nearest of them; only the poses whose lower bound does not exceed it are evaluated."""
     if not len(pose):
         return None
     rear, front, half_width = footprint
     reach = math.hypot(max(rear, front), half_width)
-    at_a = clearance(pose[:, :2])
-    # An upper bound on the minimum: the whole outline where A comes closest.
-    nearest = int(np.argmin(at_a))
-    best = float(clearance(footprint_points(pose[nearest:nearest + 1], *footprint)
-                           .reshape(-1, 2)).min())
-    # The slack keeps rounding in at_a from ever dropping the pose that holds the minimum.
-    near = np.flatnonzero(at_a - reach <= best + 1e-9 * (1.0 + reach))
-    pts = footprint_points(pose[near], *footprint).reshape(-1, 2)
-    return float(clearance(pts).min())
+
+    def outline(idx: np.ndarray) -> np.ndarray:
+        pts = footprint_points(pose[idx], *footprint)
+        return clearance(pts.reshape(-1, 2)).reshape(len(idx), -1).min(axis=1)
+
+    coarse = np.arange(0, len(pose), stride)
+    at_coarse = outline(coarse)
+    best = float(at_coarse.min())
+    nearest = np.minimum(np.rint(np.arange(len(pose)) / stride).astype(np.int64),
+                         len(coarse) - 1)
+    moved = (np.hypot(*(pose[:, :2] - pose[coarse[nearest], :2]).T)
+             + reach * np.abs(pose[:, 2] - pose[coarse[nearest], 2]))
+    # The slack keeps rounding in the bounds from ever dropping the pose that holds the minimum.
+    maybe = np.flatnonzero(at_coarse[nearest] - moved <= best + 1e-9 * (1.0 + abs(best)))
+    maybe = maybe[maybe % stride != 0]  # the coarse poses are in `best` already
+    return min(best, float(outline(maybe).min())) if maybe.size else best
 
 
 def net_torque_stats(torque: np.ndarray, disturbance: np.ndarray
