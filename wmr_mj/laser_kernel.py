@@ -66,6 +66,18 @@ def _look(watch, ox, oy, v, ux, uy, far, corner, per_cell):
     return 1 if far[cy, cx] else 0
 
 
+@jitable
+def _slab(p, v, h):
+    """(entry, exit) parameters of a ray at p with speed v along one axis through the slab
+    |x| <= h; a ray parallel to it is inside it for all t, or never."""
+    if v == 0:
+        inside = abs(p) <= h
+        return (-math.inf, math.inf) if inside else (math.inf, -math.inf)
+    a0 = (-h - p) / v
+    a1 = (h - p) / v
+    return min(a0, a1), max(a0, a1)
+
+
 def cast_shapes(i, pose, ahead, offsets, cc, cr, bc, bh, bcos, bsin, rng, rows, watch, far,
                 corner, per_cell):
     """The analytic plant's scan i into rows[i] (the same layout as `cast`'s): from A's pose
@@ -113,25 +125,8 @@ def cast_shapes(i, pose, ahead, offsets, cc, cr, bc, bh, bcos, bsin, rng, rows, 
             py = -s * dx + c * dy
             vx = c * ux + s * uy
             vy = -s * ux + c * uy
-            # A ray parallel to a slab: inside it for all t, or never.
-            if vx == 0:
-                inside = abs(px) <= hx
-                lo_x = -math.inf if inside else math.inf
-                hi_x = math.inf if inside else -math.inf
-            else:
-                a0 = (-hx - px) / vx
-                a1 = (hx - px) / vx
-                lo_x = min(a0, a1)
-                hi_x = max(a0, a1)
-            if vy == 0:
-                inside = abs(py) <= hy
-                lo_y = -math.inf if inside else math.inf
-                hi_y = math.inf if inside else -math.inf
-            else:
-                a0 = (-hy - py) / vy
-                a1 = (hy - py) / vy
-                lo_y = min(a0, a1)
-                hi_y = max(a0, a1)
+            lo_x, hi_x = _slab(px, vx, hx)
+            lo_y, hi_y = _slab(py, vy, hy)
             lo = max(lo_x, lo_y)
             hi = min(hi_x, hi_y)
             t = lo if lo >= 0 else hi
