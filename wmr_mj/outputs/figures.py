@@ -485,8 +485,8 @@ def draw_paths_and_errors(runs: Sequence[Run], title: str, *,
                     + sum(n.count("\n") + 1 for n in notes[p]) for p in plants)
     # Laid out by hand (inches), as the figure of a run is: constrained layout cost as much as
     # the drawing itself, and `paper` draws one figure per path and disturbance.
-    title = textwrap.fill(title, 70 * ncol)
-    top = 0.35 + 0.22 * (title.count("\n") + 1)
+    title = textwrap.fill(title, 70 * ncol if ncol > 1 else 58)  # 13 pt in 6.4 in: 58 wide
+    top = 0.4 + 0.25 * (title.count("\n") + 1)
     key_h = 0.155 * key_lines + 0.2
     width, height = 6.4 * ncol, top + 13.2 + 0.55 + key_h
     fig = Figure(figsize=(width, height))
