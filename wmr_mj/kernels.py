@@ -63,22 +63,19 @@ _mj_sensor_pos = numba.types.ExternalFunction("mj_sensorPos", _void(_intp, _intp
 
 # The bindings' functions, given an implementation in compiled code: there the MuJoCo plant's
 # kernel passes the model's and data's addresses instead of the objects (plants/mujoco_plant.py).
-@overload(mujoco.mj_step)
-def _ov_mj_step(m, d):
-    if isinstance(m, numba.types.Integer):
-        return lambda m, d: _mj_step(m, d)
+def _bind(py_fn, c_fn) -> None:
+    """mujoco.py_fn(m, d) in compiled code: c_fn on the addresses."""
+    @overload(py_fn)
+    def _ov(m, d):
+        if isinstance(m, numba.types.Integer):
+            return lambda m, d: c_fn(m, d)
 
 
-@overload(mujoco.mj_step1)
-def _ov_mj_step1(m, d):
-    if isinstance(m, numba.types.Integer):
-        return lambda m, d: _mj_step1(m, d)
-
-
-@overload(mujoco.mj_step2)
-def _ov_mj_step2(m, d):
-    if isinstance(m, numba.types.Integer):
-        return lambda m, d: _mj_step2(m, d)
+for _py, _c in ((mujoco.mj_step, _mj_step), (mujoco.mj_step1, _mj_step1),
+                (mujoco.mj_step2, _mj_step2), (mujoco.mj_kinematics, _mj_kinematics),
+                (mujoco.mj_sensorPos, _mj_sensor_pos)):
+    _bind(_py, _c)
+del _py, _c
 
 
 @overload(mujoco.mj_forwardSkip)
@@ -86,18 +83,6 @@ def _ov_mj_forward_skip(m, d, skipstage, skipsensor):
     if isinstance(m, numba.types.Integer):
         return lambda m, d, skipstage, skipsensor: _mj_forward_skip(m, d, skipstage,
                                                                      skipsensor)
-
-
-@overload(mujoco.mj_kinematics)
-def _ov_mj_kinematics(m, d):
-    if isinstance(m, numba.types.Integer):
-        return lambda m, d: _mj_kinematics(m, d)
-
-
-@overload(mujoco.mj_sensorPos)
-def _ov_mj_sensor_pos(m, d):
-    if isinstance(m, numba.types.Integer):
-        return lambda m, d: _mj_sensor_pos(m, d)
 
 
 @overload(write_row)
