@@ -40,3 +40,18 @@ def run_cli_in_process(args, cwd=None) -> subprocess.CompletedProcess:
 @pytest.fixture
 def cli_in_process():
     return run_cli_in_process
+
+
+def kill_a_busy_dask_worker(client, killed: list) -> None:
+    """SIGKILL one Dask worker with a task in flight, once: its pid goes into `killed` (its
+    nanny starts a fresh worker)."""
+    import os
+    import signal
+
+    if killed:
+        return
+    busy = [w for w, keys in client.processing().items() if keys]
+    if busy:
+        pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
+        os.kill(pid, signal.SIGKILL)
+        killed.append(pid)

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import kill_a_busy_dask_worker
 
 import wmr_mj
 from wmr_mj.batch import paper_matrix, run_batch
@@ -189,12 +190,8 @@ def test_a_killed_dask_worker_has_its_runs_redone_and_nothing_half_written(tmp_p
     killed = []
     with Client(dask_cli, timeout=30) as client:
         def report(done, total, what, row):
-            if row is not None and not killed:
-                busy = [w for w, keys in client.processing().items() if keys]
-                if busy:
-                    pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
-                    os.kill(pid, signal.SIGKILL)  # its nanny starts a fresh worker
-                    killed.append(pid)
+            if row is not None:
+                kill_a_busy_dask_worker(client, killed)
             # Whatever has been written by now is whole: every folder there passes the check.
             for sc in runs:
                 d = tmp_path / "dask" / label(sc)

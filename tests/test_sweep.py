@@ -6,12 +6,11 @@ Small on purpose: the analytic plant, 1 s runs of the paper's circle at the pape
 
 import csv
 import json
-import os
-import signal
 import subprocess
 import sys
 
 import pytest
+from conftest import kill_a_busy_dask_worker
 
 from wmr_mj.cli import main
 from wmr_mj.errors import InputError
@@ -115,12 +114,8 @@ def test_lost_dask_worker_is_retried(tmp_path, base, cluster):
 
     with Client(cluster) as client:
         def report(done, total, what, row):
-            if row is not None and not killed:
-                busy = [w for w, keys in client.processing().items() if keys]
-                if busy:
-                    pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
-                    os.kill(pid, signal.SIGKILL)  # the nanny starts a fresh worker
-                    killed.append(pid)
+            if row is not None:
+                kill_a_busy_dask_worker(client, killed)
 
         rows = run_sweep(tasks, tmp_path / "dask", client=client, report=report)
     assert killed
