@@ -572,6 +572,38 @@ def _breakdown(stats: Any, docs: list[dict[str, Any]], names: list[str], wall: f
                     "run until the batch ended (the order's cost)"}
 
 
+def _cpu_ticks() -> tuple[int, int] | None:
+    """(all, steal) clock ticks of every CPU so far (Linux /proc/stat), None elsewhere: the
+    share a hypervisor gave other guests while this machine's vCPUs wanted to run."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    except OSError:
+        return None
+    ticks = [int(f) for f in fields]
+    return sum(ticks[:8]), ticks[7] if len(ticks) > 7 else 0
+
+
+def _steal(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    if before is None or after is None or after[0] <= before[0]:
+        return None
+    return (after[1] - before[1]) / (after[0] - before[0])
+
+
+def bytecode_cached() -> bool:
+    """Whether the installed packages the workers import have their compiled bytecode (pip
+    writes it at install; `--no-compile`, PYTHONDONTWRITEBYTECODE at install time or a cleared
+    __pycache__ leave none): without it every fresh worker process compiles each module it
+    imports, seconds of start-up that a normal installation does not pay."""
+    import importlib.util
+
+    import numba
+    import rerun
+    import scipy
+
+    return all(Path(importlib.util.cache_from_source(m.__file__)).is_file()
+               for m in (numba, rerun, scipy))
+
+
 def machine_child(steps: int) -> None:
     """The child's side of measure_machine: one compiled MuJoCo loop of the bench scenario,
     timed from the parent's go (a line on stdin) once every child has said it is ready."""
@@ -611,12 +643,14 @@ def measure_machine(jobs: int, steps: int = 60_000, rounds: int = 3) -> dict[str
                 p.wait()
 
     alone, together = [], []
+    ticks = _cpu_ticks()
     for _ in range(rounds):
         alone += once(1)
         together += once(jobs)
     a, t = statistics.median(alone), statistics.median(together)
     return {"alone_us_per_step": 1e6 * a, "together_us_per_step": 1e6 * t,
             "efficiency": a / t, "jobs": jobs, "steps": steps, "rounds": rounds,
+            "steal": _steal(ticks, _cpu_ticks()),
             "what": f"the bench loop ({steps} steps, MuJoCo, compiled) alone, then {jobs} at "
                     "once in as many processes, interleaved rounds, wall time per step, "
                     "medians: the most any engine could reach on this machine"}
@@ -632,6 +666,10 @@ def measure_parallel(duration: float, jobs: int = 2,
 
     scenarios = bench_matrix(duration, subset)
     names = [label(sc) for sc in scenarios]
+    if not bytecode_cached():
+        print("bench: warning: the installed packages have no cached bytecode: every worker "
+              "will compile what it imports (reinstall them, or python -m compileall the "
+              "environment's site-packages)", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
         serial = Stats()
         t0 = time.perf_counter()
@@ -641,9 +679,11 @@ def measure_parallel(duration: float, jobs: int = 2,
         times = [end - start for _, _, start, end, _ in serial.spans]
         serial_cpu = sum(cpu for *_, cpu in serial.spans)
         par = Stats()
+        ticks = _cpu_ticks()
         t0 = time.perf_counter()
         rows = run_batch(scenarios, Path(tmp) / "parallel", backend=Pool(jobs), stats=par)
         parallel_wall = time.perf_counter() - t0
+        steal = _steal(ticks, _cpu_ticks())
         from wmr_mj.outputs.completeness import read_metrics
 
         par_docs = [read_metrics(Path(tmp) / "parallel" / n) for n in names]
@@ -665,6 +705,9 @@ def measure_parallel(duration: float, jobs: int = 2,
         "serial_cpu_s": serial_cpu, "serial_cpu_over_wall": serial_cpu / single,
         "parallel_cpu_s": sum(cpu for *_, cpu in par.spans),
         "parallel_wall_s": parallel_wall,
+        # The vCPUs' time the hypervisor gave to other guests meanwhile (Linux), and whether the
+        # workers found the installed packages' bytecode (without it, each compiles its imports).
+        "parallel_steal": steal, "bytecode_cached": bytecode_cached(),
         "parallel_efficiency": single / (jobs * parallel_wall),
         "machine": machine,
         "parallel_efficiency_over_machine": single / (jobs * parallel_wall) / machine["efficiency"],
@@ -811,6 +854,10 @@ def _verdict(key: str, value: float) -> bool:
     return {"<=": value <= target, ">=": value >= target, "<": value < target}[op]
 
 
+def _percent(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
 def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
     """The table's rows of the figures in `results` (a run with --only has some of them)."""
     rows: list[tuple[str, str | None, float, str]] = []
@@ -840,13 +887,17 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
             ("  (the machine: loops at once / alone)", None, par["machine"]["efficiency"],
              f"{par['machine']['together_us_per_step']:.2f} us vs "
              f"{par['machine']['alone_us_per_step']:.2f} us per step; efficiency / machine's "
-             f"{par['parallel_efficiency_over_machine']:.3f}"),
+             f"{par['parallel_efficiency_over_machine']:.3f}; steal "
+             f"{_percent(par['machine'].get('steal'))} then, {_percent(par.get('parallel_steal'))}"
+             " in the pool's run"),
             ("  (wall / 1.1 x the pool's own loops)", None, par["wall_over_parallel_loop_bound"],
              f"the loops as they ran on the pool, {b['loop_s']:.1f} s"),
             ("  where the workers' time went (s)", None, par["parallel_wall_s"] * par["jobs"],
              f"start {b['start_s']:.1f}, loops {b['loop_s']:.1f}, kernel load "
              f"{b['kernel_load_s']:.1f}, build+write {b['run_other_s']:.1f}, gaps "
-             f"{b['gaps_s']:.1f}, idle tail {b['tail_idle_s']:.1f}"),
+             f"{b['gaps_s']:.1f}, idle tail {b['tail_idle_s']:.1f}"
+             + ("" if par.get("bytecode_cached", True) else
+                "; NO cached bytecode: each worker compiled its imports")),
         ]
     if "run" in results:
         run = results["run"]

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from wmr_mj.metrics import METRIC_KEYS, compute_metrics, net_torque_stats
 
@@ -69,3 +70,64 @@ def test_min_clearance_equals_every_outline_point_on_a_map_of_many_shapes():
         brute = float(distance(footprint_points(pose, *footprint).reshape(-1, 2)).min())
         assert min_footprint_clearance(distance, pose, footprint) == brute
     assert min_footprint_clearance(distance, np.zeros((0, 3)), footprint) is None
+
+
+def _numpy_metrics(ts: dict[str, np.ndarray], dt: float) -> dict[str, float]:
+    """The figures as numpy computes them, column by column over the finite rows: the oracle of
+    the one-pass kernel."""
+    ok = np.isfinite(ts["p"]).all(axis=1) & np.isfinite(ts["ref"][:, :2]).all(axis=1)
+    err = ts["ref"][ok, :2] - ts["p"][ok]
+    e_pos = np.hypot(err[:, 0], err[:, 1])
+    with np.errstate(invalid="ignore"):  # the heading's infinities: NaN, as in the kernel
+        dphi = (ts["ref"][ok, 6] - ts["pose"][ok, 2] + np.pi) % (2 * np.pi) - np.pi
+    tau = ts["torque"][ok]
+    tau = tau[np.isfinite(tau).all(axis=1)]
+    est = ts["estimate"] - ts["disturbance"]
+    est = est[np.isfinite(est).all(axis=1)]
+    net = np.abs(ts["torque"] + ts["disturbance"])
+    net = net[np.isfinite(net).all(axis=1)]
+
+    def rms(a: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(a * a)))
+
+    return {"rms_x": rms(err[:, 0]), "rms_y": rms(err[:, 1]), "rms_pos": rms(e_pos),
+            "max_x": float(np.abs(err[:, 0]).max()), "max_y": float(np.abs(err[:, 1]).max()),
+            "max_pos": float(e_pos.max()), "rms_heading": rms(dphi),
+            "iae_pos": float(e_pos.sum() * dt), "effort_rms": rms(tau),
+            "disturbance_estimate_rms": rms(est), "net_torque_p99": float(np.percentile(net, 99)),
+            "net_torque_max": float(net.max())}
+
+
+def test_the_one_pass_metrics_are_numpys_over_the_finite_rows():
+    """Over a log whose columns go non-finite at different rows, in strided views of one
+    interleaved array as the loop's log is: every figure is numpy's, to rounding."""
+    rng = np.random.default_rng(5)
+    n = 5000
+    log = rng.normal(0.0, 3.0, (n, 24))
+    for col, rows in ((0, [3, 40]), (9, [41]), (12, [7, 4000]), (16, [100]), (20, [9]),
+                      (21, [2])):
+        log[rows, col] = rng.choice([np.nan, np.inf, -np.inf], len(rows))
+    ts = {"t": np.arange(n) * 1e-3, "ref": log[:, 0:8], "p": log[:, 8:10],
+          "pose": log[:, 10:13], "torque": log[:, 13:15], "disturbance": log[:, 15:17],
+          "estimate": log[:, 20:22]}
+    got = compute_metrics(ts, 1e-3, has_afc=True)
+    assert math.isnan(got["rms_heading"])  # a heading that is not finite where P is
+    for key, want in _numpy_metrics(ts, 1e-3).items():
+        assert got[key] == pytest.approx(want, rel=1e-12, abs=0.0, nan_ok=True), key
+    assert compute_metrics(ts, 1e-3)["disturbance_estimate_rms"] is None
+
+
+def test_route_metrics_skip_non_finite_rows_of_p():
+    from wmr_mj.metrics import route_metrics
+
+    class Line:
+        period, length = 1.0, 3.0
+
+        def tabulate(self, t: np.ndarray) -> np.ndarray:
+            return np.array([[3.0, 4.0, 0, 0, 0, 0, 0, 0]])
+
+    p = np.array([[0.0, 0.0], [np.nan, 1.0], [3.0, 4.0], [6.0, 8.0], [np.inf, 0.0]])
+    got = route_metrics({"p": p}, Line(), "ok")
+    assert got["path_length"] == {"planned": 3.0, "driven": 10.0}
+    assert got["goal_distance"] == 5.0
+    assert route_metrics({"p": p}, Line(), "diverged")["goal_distance"] is None

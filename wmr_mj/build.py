@@ -92,6 +92,8 @@ def build(sc: dict[str, Any], controller: Any = None) -> RunParts:
     # The bounds on input (wmr_mj.errors) keep these finite; this makes sure no NaN or
     # infinity enters a run from its input whatever a trajectory's own options allow.
     for table, key in ((ref, "trajectory"), (dist, "disturbance")):
+        if np.isfinite(table).all():  # the whole table at once: row by row costs 10x more
+            continue
         bad = ~np.isfinite(table).all(axis=1)
         if bad.any():
             k = int(np.argmax(bad))
