@@ -1,6 +1,6 @@
 """The performance figures of the README, measured on this machine in one run.
 
-    .venv/bin/python bench/run.py            # about 2 minutes; writes bench/results.json
+    .venv/bin/python bench/run.py            # about 15 minutes; writes bench/results.json
     .venv/bin/python bench/run.py --quick    # about 30 s: a smoke run of the same figures
 
 --quick times 60 s runs for the parallel figure and a 6 s clip for the video: worker start-up
@@ -40,7 +40,16 @@ a neighbour's burst of load slows both sides of a ratio alike.
    Beside it, the machine's own ceiling (`machine`): the bench loop alone in one process, then
    in --jobs processes at once, no engine and no files; efficiency over that ceiling is
    `parallel_efficiency_over_machine`, and the wall against the pool's own loop times (as they
-   ran, sharing the cores) `wall_over_parallel_loop_bound`.
+   ran, sharing the cores) `wall_over_parallel_loop_bound`. On Linux the share of the vCPUs'
+   time the hypervisor gave to other guests is read from /proc/stat during each (`steal`,
+   `parallel_steal`), and `bytecode_cached` says whether the workers found the installed
+   packages' compiled bytecode (without it each worker compiles its imports, and the bench
+   warns).
+   The serial phase and the pool's run a minute or two apart can meet different neighbours on
+   a shared machine: the whole figure is measured in rounds (--parallel-rounds, 3; 1 with
+   --quick), and the round of the median efficiency gives the figures and their breakdown,
+   every round's in `per_round`. `parallel_efficiency_at_serial_loop_speed` is the engine's own
+   share, for information: the efficiency had the pool's loops run as fast as the serial ones.
    `--only parallel --trajectories circle --matrix-duration 60` measures a subset.
 6. video: `render_video` (the whole call: scene lines, text, H.264 encoding) per frame against
    `mujoco.Renderer` alone (mj_forward, update_scene, render) on the same frames, size and options.
@@ -83,6 +92,7 @@ import json
 import os
 import platform
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -656,48 +666,39 @@ def measure_machine(jobs: int, steps: int = 60_000, rounds: int = 3) -> dict[str
                     "medians: the most any engine could reach on this machine"}
 
 
-def measure_parallel(duration: float, jobs: int = 2,
-                     subset: dict[str, list[str] | None] | None = None,
-                     machine_steps: int = 60_000, machine_rounds: int = 3) -> dict[str, Any]:
+def _parallel_round(scenarios: list[dict[str, Any]], names: list[str], jobs: int, tmp: Path,
+                    machine_steps: int, machine_rounds: int) -> dict[str, Any]:
+    """One round of the parallel figure: the matrix serially in this process, then on a pool of
+    `jobs`, then the machine's ceiling; the pool's folder is left in `tmp` for the report."""
     from wmr_mj.batch import run_batch
     from wmr_mj.engine import Job as EJob
     from wmr_mj.engine import Pool, Serial, Stats, execute
-    from wmr_mj.scenario import label
+    from wmr_mj.outputs.completeness import read_metrics
 
-    scenarios = bench_matrix(duration, subset)
-    names = [label(sc) for sc in scenarios]
-    if not bytecode_cached():
-        print("bench: warning: the installed packages have no cached bytecode: every worker "
-              "will compile what it imports (reinstall them, or python -m compileall the "
-              "environment's site-packages)", file=sys.stderr, flush=True)
-    with tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
-        serial = Stats()
-        t0 = time.perf_counter()
-        serial_docs = execute([EJob(n, sc) for n, sc in zip(names, scenarios, strict=True)],
-                              Path(tmp) / "serial", Serial(), stats=serial)
-        serial_wall = time.perf_counter() - t0
-        times = [end - start for _, _, start, end, _ in serial.spans]
-        serial_cpu = sum(cpu for *_, cpu in serial.spans)
-        par = Stats()
-        ticks = _cpu_ticks()
-        t0 = time.perf_counter()
-        rows = run_batch(scenarios, Path(tmp) / "parallel", backend=Pool(jobs), stats=par)
-        parallel_wall = time.perf_counter() - t0
-        steal = _steal(ticks, _cpu_ticks())
-        from wmr_mj.outputs.completeness import read_metrics
-
-        par_docs = [read_metrics(Path(tmp) / "parallel" / n) for n in names]
-        report = _timed_report(Path(tmp) / "parallel", scenarios, rows, duration)
+    for old in (tmp / "serial", tmp / "parallel"):
+        shutil.rmtree(old, ignore_errors=True)
+    serial = Stats()
+    t0 = time.perf_counter()
+    serial_docs = execute([EJob(n, sc) for n, sc in zip(names, scenarios, strict=True)],
+                          tmp / "serial", Serial(), stats=serial)
+    serial_wall = time.perf_counter() - t0
+    times = [end - start for _, _, start, end, _ in serial.spans]
+    serial_cpu = sum(cpu for *_, cpu in serial.spans)
+    par = Stats()
+    ticks = _cpu_ticks()
+    t0 = time.perf_counter()
+    rows = run_batch(scenarios, tmp / "parallel", backend=Pool(jobs), stats=par)
+    parallel_wall = time.perf_counter() - t0
+    steal = _steal(ticks, _cpu_ticks())
+    par_docs = [read_metrics(tmp / "parallel" / n) for n in names]
     machine = measure_machine(jobs, machine_steps, machine_rounds)
     breakdown = _breakdown(par, par_docs, names, parallel_wall, jobs)
     single = sum(times)
     loop_sum = sum(_loop_s(d)[0] for d in serial_docs)
+    pool_loops = breakdown["totals"]["loop_s"]
     bound = 1.1 * loop_sum / jobs
+    efficiency = single / (jobs * parallel_wall)
     return {
-        "what": f"the paper matrix, {len(scenarios)} runs of {duration:g} s, through the engine: "
-                f"in this process (per-run times), then on a pool of {jobs} (wall, worker "
-                "start-up included); then the report as `paper` writes it, timed apart",
-        "runs": len(scenarios), "duration": duration, "jobs": jobs, "subset": subset or {},
         "single_core_run_s": times, "sum_single_core_s": single, "serial_wall_s": serial_wall,
         "sum_loop_s": loop_sum,
         # CPU of every thread of the process during the serial runs: above their wall time,
@@ -705,20 +706,75 @@ def measure_parallel(duration: float, jobs: int = 2,
         "serial_cpu_s": serial_cpu, "serial_cpu_over_wall": serial_cpu / single,
         "parallel_cpu_s": sum(cpu for *_, cpu in par.spans),
         "parallel_wall_s": parallel_wall,
-        # The vCPUs' time the hypervisor gave to other guests meanwhile (Linux), and whether the
-        # workers found the installed packages' bytecode (without it, each compiles its imports).
-        "parallel_steal": steal, "bytecode_cached": bytecode_cached(),
-        "parallel_efficiency": single / (jobs * parallel_wall),
+        # The vCPUs' time the hypervisor gave to other guests meanwhile (Linux).
+        "parallel_steal": steal,
+        "parallel_efficiency": efficiency,
         "machine": machine,
-        "parallel_efficiency_over_machine": single / (jobs * parallel_wall) / machine["efficiency"],
+        "parallel_efficiency_over_machine": efficiency / machine["efficiency"],
+        # The engine's own share: the wall less what the pool's loops took beyond the serial
+        # loops (per worker), i.e. the efficiency had the loops run as fast two at a time as
+        # one at a time. Information: not the target's figure.
+        "parallel_efficiency_at_serial_loop_speed": single / (
+            jobs * (parallel_wall - (pool_loops - loop_sum) / jobs)),
         # The parallel loops' own time, from the workers' spans: what the loops cost with
         # `jobs` of them sharing the machine.
-        "wall_over_parallel_loop_bound": parallel_wall / (
-            1.1 * breakdown["totals"]["loop_s"] / jobs),
+        "wall_over_parallel_loop_bound": parallel_wall / (1.1 * pool_loops / jobs),
         "wall_over_loop_bound": parallel_wall / bound,
         "loop_bound_s": bound,
-        **report,
         "breakdown": breakdown,
+        "_rows": rows,
+    }
+
+
+ROUND_FIGURES = ("parallel_efficiency", "wall_over_loop_bound", "parallel_efficiency_over_machine",
+                 "parallel_efficiency_at_serial_loop_speed", "wall_over_parallel_loop_bound",
+                 "parallel_steal")
+
+
+def measure_parallel(duration: float, jobs: int = 2,
+                     subset: dict[str, list[str] | None] | None = None,
+                     machine_steps: int = 60_000, machine_rounds: int = 3,
+                     rounds: int = 1) -> dict[str, Any]:
+    """`rounds` rounds of serial, pool and machine (_parallel_round), one after another: the
+    round of the median efficiency (the lower one of an even count) gives the figures and
+    their breakdown; `per_round` holds every round's. This machine is shared, and a serial
+    phase and a pool phase minutes apart can meet different neighbours: one round alone has
+    swung by a fifth either way."""
+    from wmr_mj.scenario import label
+
+    scenarios = bench_matrix(duration, subset)
+    names = [label(sc) for sc in scenarios]
+    cached = bytecode_cached()
+    if not cached:
+        print("bench: warning: the installed packages have no cached bytecode: every worker "
+              "will compile what it imports (reinstall them, or python -m compileall the "
+              "environment's site-packages)", file=sys.stderr, flush=True)
+    done: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
+        for r in range(rounds):
+            done.append(_parallel_round(scenarios, names, jobs, Path(tmp), machine_steps,
+                                        machine_rounds))
+            if rounds > 1:
+                print(f"bench: parallel round {r + 1}/{rounds}: efficiency "
+                      f"{done[-1]['parallel_efficiency']:.3f}", file=sys.stderr, flush=True)
+        # The report of the last round's pool folder (its figures do not depend on the round).
+        report = _timed_report(Path(tmp) / "parallel", scenarios, done[-1]["_rows"], duration)
+    order = sorted(range(rounds), key=lambda i: done[i]["parallel_efficiency"])
+    chosen = done[order[(rounds - 1) // 2]]
+    per_round = [{k: d[k] for k in (*ROUND_FIGURES, "sum_single_core_s", "parallel_wall_s",
+                                    "sum_loop_s")}
+                 | {"pool_loop_s": d["breakdown"]["totals"]["loop_s"],
+                    "machine_efficiency": d["machine"]["efficiency"]} for d in done]
+    return {
+        "what": f"the paper matrix, {len(scenarios)} runs of {duration:g} s, through the engine: "
+                f"in this process (per-run times), then on a pool of {jobs} (wall, worker "
+                f"start-up included), then the machine's ceiling, {rounds} round(s), the "
+                "median round's figures; then the report as `paper` writes it, timed apart",
+        "runs": len(scenarios), "duration": duration, "jobs": jobs, "subset": subset or {},
+        "rounds": rounds, "bytecode_cached": cached,
+        **{k: v for k, v in chosen.items() if k != "_rows"},
+        "per_round": per_round,
+        **report,
     }
 
 
@@ -892,6 +948,13 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
              " in the pool's run"),
             ("  (wall / 1.1 x the pool's own loops)", None, par["wall_over_parallel_loop_bound"],
              f"the loops as they ran on the pool, {b['loop_s']:.1f} s"),
+            ("  (efficiency, loops at serial speed)", None,
+             par["parallel_efficiency_at_serial_loop_speed"],
+             "the engine's own share: the wall less the pool loops' excess over the serial ones"),
+            (f"  (efficiency, each of {par.get('rounds', 1)} rounds)", None,
+             par["parallel_efficiency"],
+             ", ".join(f"{r['parallel_efficiency']:.3f}" for r in par.get("per_round", []))
+             + "; the median round's figures above"),
             ("  where the workers' time went (s)", None, par["parallel_wall_s"] * par["jobs"],
              f"start {b['start_s']:.1f}, loops {b['loop_s']:.1f}, kernel load "
              f"{b['kernel_load_s']:.1f}, build+write {b['run_other_s']:.1f}, gaps "
@@ -986,6 +1049,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--child-run", nargs=2, metavar=("DURATION", "DIR"), help=argparse.SUPPRESS)
     ap.add_argument("--machine-child", type=int, metavar="STEPS", help=argparse.SUPPRESS)
     ap.add_argument("--jobs", type=int, default=2, help="workers of the parallel figure")
+    ap.add_argument("--parallel-rounds", type=int, metavar="N",
+                    help="rounds of the parallel figure, its median taken (default 3, 1 with "
+                         "--quick)")
     ap.add_argument("--matrix-duration", type=float,
                     help="seconds per run of the parallel figure (default 360, 60 with --quick)")
     for kind in ("trajectories", "controllers", "disturbances", "plants"):
@@ -1005,8 +1071,12 @@ def main(argv: list[str] | None = None) -> int:
     # A subset of the matrix never stands for the matrix's own figure.
     a.out = a.out or str(ROOT / "bench" / ("results-partial.json" if subset or a.matrix_duration
                                            or a.jobs != 2 else "results.json"))
-    plan = ({"rounds": 7, "steps": 2000, "matrix_s": 60.0, "video_s": 6.0} if a.quick else
-            {"rounds": 15, "steps": 4000, "matrix_s": 360.0, "video_s": 10.0})
+    plan = ({"rounds": 7, "steps": 2000, "matrix_s": 60.0, "video_s": 6.0, "par": 1} if a.quick
+            else {"rounds": 15, "steps": 4000, "matrix_s": 360.0, "video_s": 10.0, "par": 3})
+    if a.parallel_rounds is not None and a.parallel_rounds < 1:
+        print(f"bench: --parallel-rounds: got {a.parallel_rounds}; allowed: an integer >= 1",
+              file=sys.stderr)
+        return 2
     if a.rounds:
         plan["rounds"] = a.rounds
     t_all = time.perf_counter()
@@ -1017,7 +1087,8 @@ def main(argv: list[str] | None = None) -> int:
              ("video", lambda: measure_video(plan["video_s"])),
              ("algebraic", lambda: measure_algebraic(plan["rounds"], plan["steps"])),
              ("parallel", lambda: measure_parallel(a.matrix_duration or plan["matrix_s"],
-                                                    a.jobs, subset)),
+                                                    a.jobs, subset,
+                                                    rounds=a.parallel_rounds or plan["par"])),
              ("plan", lambda: measure_plan(3 if a.quick else 5)),
              ("gym", lambda: measure_gym(plan["rounds"], plan["steps"])),
              ("laser", lambda: measure_laser(plan["rounds"], plan["steps"])),
