@@ -156,8 +156,15 @@ def test_bench_parallel_figure_on_a_subset_says_where_the_time_went():
     bench = _bench()
     doc = bench.measure_parallel(0.5, 2, {"trajectories": ["circle"], "controllers": ["pd", "afc"],
                                           "disturbances": ["none"], "plants": ["analytic"]},
-                                machine_steps=300, machine_rounds=1)
+                                machine_steps=300, machine_rounds=1, rounds=2)
     assert doc["runs"] == 2 and len(doc["single_core_run_s"]) == 2
+    # Two rounds: the lower of their efficiencies gives the figures, both are kept.
+    effs = [r["parallel_efficiency"] for r in doc["per_round"]]
+    assert len(effs) == 2 and doc["parallel_efficiency"] == min(effs)
+    assert doc["bytecode_cached"] in (True, False)
+    text, summary = bench.table({"parallel": doc})
+    assert "each of 2 rounds" in text and {"parallel_efficiency", "wall_over_loop_bound"} <= set(
+        summary)
     assert 0 < doc["parallel_efficiency"] and doc["sum_loop_s"] <= doc["sum_single_core_s"]
     b = doc["breakdown"]
     assert sum(w["runs"] for w in b["workers"].values()) == 2
