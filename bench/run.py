@@ -1,6 +1,6 @@
 """The performance figures of the README, measured on this machine in one run.
 
-    .venv/bin/python bench/run.py            # about 15 minutes; writes bench/results.json
+    .venv/bin/python bench/run.py            # about 12 minutes; writes bench/results.json
     .venv/bin/python bench/run.py --quick    # about 30 s: a smoke run of the same figures
 
 --quick times 60 s runs for the parallel figure and a 6 s clip for the video: worker start-up
