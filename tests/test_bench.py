@@ -113,6 +113,7 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
                                  "together_us_per_step": 25.0},
                      "parallel_efficiency_over_machine": 1.1,
                      "wall_over_parallel_loop_bound": 1.1,
+                     "parallel_efficiency_at_serial_loop_speed": 0.95,
                      "breakdown": {"totals": dict.fromkeys(
                          ("start_s", "loop_s", "kernel_load_s", "run_other_s", "gaps_s",
                           "tail_idle_s"), 1.0)}},
