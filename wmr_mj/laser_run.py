@@ -36,16 +36,17 @@ class LaserRun:
     def __init__(self, parts: Any) -> None:
         sc, laser = parts.scenario, parts.laser
         self.laser = laser
-        if sc["plant"] == "mujoco":
+        self.mujoco = sc["plant"] == "mujoco"
+        scans = -(-int(parts.n) // laser.period)  # steps 0, period, 2 period, ... before n
+        if self.mujoco:
             from wmr_mj.build import _decorate
 
             self.reader: Any = MujocoLaser(parts.plant, laser,
                                            _decorate(parts.environment, laser, parts.params),
-                                           scans=-(-int(parts.n) // laser.period))
+                                           scans=scans)
         else:
             self.reader = AnalyticLaser(laser, parts.params, parts.environment,
-                                        parts.plant.dt, scans=-(-int(parts.n) // laser.period))
-        self.mujoco = sc["plant"] == "mujoco"
+                                        parts.plant.dt, scans=scans)
         self.plant = parts.plant
         self.replanner: Replanner | None = None
         env_map = _map_of(parts.environment)

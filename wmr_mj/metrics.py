@@ -168,7 +168,8 @@ def _track(ref: np.ndarray, p: np.ndarray, pose: np.ndarray, torque: np.ndarray,
     with np.errstate(all="ignore"):
         sums = _kernel("_track_sums")(*cols, cols[0] if estimate is None else _f64(estimate),
                                       estimate is not None, net)
-    return sums, net[:, :sums[11]]
+    pairs = sums[11]  # the finite net-torque pairs written into `net`
+    return sums, net[:, :pairs]
 
 
 def _net_stats(net: np.ndarray) -> tuple[float | None, float | None]:
