@@ -133,6 +133,32 @@ def test_interrupted_run_stops_fast_and_claims_nothing(tmp_path, sig):
     assert not list(out.glob(".*tmp*"))  # no temporary file left behind
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_stop_whose_interrupt_a_finalizer_swallowed_still_stops_the_run():
+    """SIGTERM's KeyboardInterrupt raised inside a finalizer is printed and lost (Python's
+    rule); the handler's record still stops the loop at its next chunk, as an interrupted run."""
+    import gc
+    import weakref
+
+    from wmr_mj import interrupt
+    from wmr_mj.runner import run_scenario
+
+    class Held:
+        pass
+
+    sc = resolve({"plant": "analytic", "duration": 2.0, "disturbance": {"name": "none"}})
+    with interrupt.handling():
+        held = Held()
+        weakref.finalize(held, interrupt.handler, signal.SIGTERM, None)
+        del held
+        gc.collect()  # the handler runs in the finalizer: its KeyboardInterrupt goes nowhere
+        assert interrupt.asked()
+        result = run_scenario(sc, None, rerun=False)
+    assert result["status"] == "interrupted"
+    assert not interrupt.asked()  # the record ends with the block that handled signals
+    assert run_scenario(sc, None, rerun=False)["status"] == "ok"
+
+
 def test_interrupted_paper_resumes_only_what_is_missing(tmp_path):
     out = tmp_path / "p"
     cfg = tmp_path / "base.toml"

@@ -11,12 +11,12 @@ import argparse
 import json
 import math
 import re
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from wmr_mj import interrupt
 from wmr_mj.argtypes import (
     FULL_RATE,
     add_full_rate,
@@ -609,19 +609,22 @@ def _cmd_replay(a: argparse.Namespace) -> int:
         return 1
 
 
-def _on_sigterm(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    with interrupt.handling():
+        return _main(args)
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         commands = {"run": _cmd_run, "validate": _cmd_validate, "paper": _cmd_paper,
                     "sweep": _cmd_sweep,
                     "plan": _cmd_plan,
                     "replay": _cmd_replay}
-        return commands[args.command](args)
+        code = commands[args.command](args)
+        if interrupt.asked():  # its KeyboardInterrupt was lost (wmr_mj/interrupt.py)
+            raise KeyboardInterrupt
+        return code
     except PlanningError as e:  # a sound request whose goal the planner cannot reach
         print(f"wmr-mj: {e}", file=sys.stderr)
         return 1

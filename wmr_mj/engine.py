@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from wmr_mj import interrupt
 from wmr_mj.errors import InputError, OutputError
 
 # After a local worker process died, a run that kills the worker it runs in alone this many times
@@ -393,8 +394,9 @@ def _execute(jobs: Sequence[Job], out: Path, backend: Backend, rerun: bool,
                 print(f"{who}: {jobs[i].name}: {doc['reason']}", file=sys.stderr, flush=True)
             if report:
                 report(done, len(jobs), jobs[i].name, doc)
-            if doc["status"] == "interrupted":
-                # The loop turned Ctrl-C or SIGTERM into this status: stop the batch.
+            if doc["status"] == "interrupted" or interrupt.asked():
+                # The loop turned Ctrl-C or SIGTERM into this status, or the signal came while
+                # no loop ran and its KeyboardInterrupt was lost: stop the batch.
                 raise KeyboardInterrupt
     finally:
         with contextlib.suppress(Exception):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wmr_mj import interrupt
 from wmr_mj.body import (
     Steps,
     algebraic,
@@ -158,6 +159,8 @@ def run_loop(plant, controller, ref: np.ndarray, dist: np.ndarray, sensors, n: i
     stepping.__enter__()
     try:
         while k < n:
+            if interrupt.asked():  # a stop whose KeyboardInterrupt was lost (wmr_mj/interrupt.py)
+                raise KeyboardInterrupt
             if frame_every and k % frame_every == 0:
                 on_frame(k)
             if k == scan:
