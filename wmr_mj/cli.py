@@ -621,10 +621,7 @@ def _main(args: argparse.Namespace) -> int:
                     "sweep": _cmd_sweep,
                     "plan": _cmd_plan,
                     "replay": _cmd_replay}
-        code = commands[args.command](args)
-        if interrupt.asked():  # its KeyboardInterrupt was lost (wmr_mj/interrupt.py)
-            raise KeyboardInterrupt
-        return code
+        return commands[args.command](args)
     except PlanningError as e:  # a sound request whose goal the planner cannot reach
         print(f"wmr-mj: {e}", file=sys.stderr)
         return 1

@@ -4,8 +4,8 @@ The command line turns SIGTERM (and Ctrl-C) into KeyboardInterrupt, which Python
 whatever bytecode its main thread is running. Raised inside a finalizer (a `__del__` or a
 weakref.finalize callback: llvmlite runs many while numba loads a compiled kernel), it is
 printed as "Exception ignored" and lost, and the run would go on to its end. The handler
-therefore records the stop too: the loop looks at the record between chunks, the engine between
-runs and the command at its end, and each raises the KeyboardInterrupt again.
+therefore records the stop too: the loop looks at the record between chunks and the engine
+between runs, and either raises the KeyboardInterrupt again.
 """
 
 from __future__ import annotations
