@@ -1,6 +1,6 @@
 """The performance figures of the README, measured on this machine in one run.
 
-    .venv/bin/python bench/run.py            # about 12 minutes; writes bench/results.json
+    .venv/bin/python bench/run.py            # 6 to 12 minutes; writes bench/results.json
     .venv/bin/python bench/run.py --quick    # about 30 s: a smoke run of the same figures
 
 --quick times 60 s runs for the parallel figure and a 6 s clip for the video: worker start-up
@@ -30,8 +30,10 @@ a neighbour's burst of load slows both sides of a ratio alike.
    `record_runs` (run.rrd, without the first import of rerun, timed apart) against the run's
    loop time.
 5. parallel efficiency: the paper matrix (36 runs) through the engine (`wmr_mj.engine.execute`),
-   first serially in this process (the sum of the runs' single-core times, from the engine's
-   per-run spans), then on a pool of --jobs workers (wall time, worker start-up included), with
+   first serially in a fresh process as `paper --jobs 1` runs it (bench/serial_batch.py: the
+   batch's wall time, its first runs' one-time imports and kernel loads included, and the
+   engine's per-run spans), then on a pool of --jobs workers (wall time, the workers' start-up
+   included): the serial wall over (workers x the pool's wall). With it,
    where the workers' time went (process start, kernels loaded, loops, building and writing,
    the idle tail) and the target wall <= 1.1 x (sum of loop times / workers). The figures,
    report and paper.rrd that `wmr-mj paper` writes after its runs are timed apart (one core;
@@ -492,9 +494,30 @@ def bench_matrix(duration: float, subset: dict[str, list[str] | None] | None = N
     start-up, which a real matrix pays once."""
     from wmr_mj.batch import paper_matrix
 
+    return paper_matrix(duration, **_matrix_args(subset))
+
+
+def _matrix_args(subset: dict[str, list[str] | None] | None) -> dict[str, Any]:
+    """paper_matrix's keyword arguments for bench_matrix (JSON: the serial batch's child gets
+    them too)."""
     sub = {"disturbances": ["none", "paper"], **{k: v for k, v in (subset or {}).items() if v}}
     kw = {k: v for k, v in sub.items() if k != "plants"}
-    return paper_matrix(duration, **kw, plants=sub.get("plants") or ("mujoco", "analytic"))
+    return {**kw, "plants": list(sub.get("plants") or ("mujoco", "analytic"))}
+
+
+def _serial_batch(duration: float, subset: dict[str, list[str] | None] | None, names: list[str],
+                  out: Path) -> tuple[float, list]:
+    """The matrix serially in a fresh process (bench/serial_batch.py), as `paper --jobs 1` runs
+    it: the batch's wall time and its per-run spans (the engine's Stats.spans)."""
+    spec, result = out.with_name(out.name + "-spec.json"), out.with_name(out.name + "-result.json")
+    spec.write_text(json.dumps({"duration": duration, "matrix": _matrix_args(subset),
+                                "out": str(out)}))
+    subprocess.run([sys.executable, str(Path(__file__).with_name("serial_batch.py")), str(spec),
+                    str(result)], check=True)
+    doc = json.loads(result.read_text())
+    if doc["names"] != names:
+        raise RuntimeError("the serial batch's child built another matrix than this process")
+    return doc["wall_s"], [tuple(s) for s in doc["spans"]]
 
 
 def _loop_s(doc: dict[str, Any]) -> tuple[float, float]:
@@ -667,23 +690,20 @@ def measure_machine(jobs: int, steps: int = 60_000, rounds: int = 3) -> dict[str
 
 
 def _parallel_round(scenarios: list[dict[str, Any]], names: list[str], jobs: int, tmp: Path,
-                    machine_steps: int, machine_rounds: int) -> dict[str, Any]:
+                    machine_steps: int, machine_rounds: int, duration: float,
+                    subset: dict[str, list[str] | None] | None) -> dict[str, Any]:
     """One round of the parallel figure: the matrix serially in this process, then on a pool of
     `jobs`, then the machine's ceiling; the pool's folder is left in `tmp` for the report."""
     from wmr_mj.batch import run_batch
-    from wmr_mj.engine import Job as EJob
-    from wmr_mj.engine import Pool, Serial, Stats, execute
+    from wmr_mj.engine import Pool, Stats
     from wmr_mj.outputs.completeness import read_metrics
 
     for old in (tmp / "serial", tmp / "parallel"):
         shutil.rmtree(old, ignore_errors=True)
-    serial = Stats()
-    t0 = time.perf_counter()
-    serial_docs = execute([EJob(n, sc) for n, sc in zip(names, scenarios, strict=True)],
-                          tmp / "serial", Serial(), stats=serial)
-    serial_wall = time.perf_counter() - t0
-    times = [end - start for _, _, start, end, _ in serial.spans]
-    serial_cpu = sum(cpu for *_, cpu in serial.spans)
+    serial_wall, spans = _serial_batch(duration, subset, names, tmp / "serial")
+    serial_docs = [read_metrics(tmp / "serial" / n) for n in names]
+    times = [end - start for _, _, start, end, _ in spans]
+    serial_cpu = sum(cpu for *_, cpu in spans)
     par = Stats()
     ticks = _cpu_ticks()
     t0 = time.perf_counter()
@@ -697,7 +717,10 @@ def _parallel_round(scenarios: list[dict[str, Any]], names: list[str], jobs: int
     loop_sum = sum(_loop_s(d)[0] for d in serial_docs)
     pool_loops = breakdown["totals"]["loop_s"]
     bound = 1.1 * loop_sum / jobs
-    efficiency = single / (jobs * parallel_wall)
+    # Like with like: the serial batch and the pool's each in fresh processes, each timed
+    # from the engine's call, so that each pays the one-time imports and kernel loads of the
+    # processes it runs in.
+    efficiency = serial_wall / (jobs * parallel_wall)
     return {
         "single_core_run_s": times, "sum_single_core_s": single, "serial_wall_s": serial_wall,
         "sum_loop_s": loop_sum,
@@ -714,7 +737,7 @@ def _parallel_round(scenarios: list[dict[str, Any]], names: list[str], jobs: int
         # The engine's own share: the wall less what the pool's loops took beyond the serial
         # loops (per worker), i.e. the efficiency had the loops run as fast two at a time as
         # one at a time. Information: not the target's figure.
-        "parallel_efficiency_at_serial_loop_speed": single / (
+        "parallel_efficiency_at_serial_loop_speed": serial_wall / (
             jobs * (parallel_wall - (pool_loops - loop_sum) / jobs)),
         # The parallel loops' own time, from the workers' spans: what the loops cost with
         # `jobs` of them sharing the machine.
@@ -753,7 +776,7 @@ def measure_parallel(duration: float, jobs: int = 2,
     with tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
         for r in range(rounds):
             done.append(_parallel_round(scenarios, names, jobs, Path(tmp), machine_steps,
-                                        machine_rounds))
+                                        machine_rounds, duration, subset))
             if rounds > 1:
                 print(f"bench: parallel round {r + 1}/{rounds}: efficiency "
                       f"{done[-1]['parallel_efficiency']:.3f}", file=sys.stderr, flush=True)
@@ -761,14 +784,15 @@ def measure_parallel(duration: float, jobs: int = 2,
         report = _timed_report(Path(tmp) / "parallel", scenarios, done[-1]["_rows"], duration)
     order = sorted(range(rounds), key=lambda i: done[i]["parallel_efficiency"])
     chosen = done[order[(rounds - 1) // 2]]
-    per_round = [{k: d[k] for k in (*ROUND_FIGURES, "sum_single_core_s", "parallel_wall_s",
-                                    "sum_loop_s")}
+    per_round = [{k: d[k] for k in (*ROUND_FIGURES, "serial_wall_s", "sum_single_core_s",
+                                    "parallel_wall_s", "sum_loop_s")}
                  | {"pool_loop_s": d["breakdown"]["totals"]["loop_s"],
                     "machine_efficiency": d["machine"]["efficiency"]} for d in done]
     return {
         "what": f"the paper matrix, {len(scenarios)} runs of {duration:g} s, through the engine: "
-                f"in this process (per-run times), then on a pool of {jobs} (wall, worker "
-                f"start-up included), then the machine's ceiling, {rounds} round(s), the "
+                f"serially in a fresh process as `paper --jobs 1` runs it (wall, its one-time "
+                f"imports and kernel loads included), then on a pool of {jobs} (wall, the "
+                f"workers' start-up included), then the machine's ceiling, {rounds} round(s), the "
                 "median round's figures; then the report as `paper` writes it, timed apart",
         "runs": len(scenarios), "duration": duration, "jobs": jobs, "subset": subset or {},
         "rounds": rounds, "bytecode_cached": cached,
@@ -936,7 +960,7 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
         rows += [
             (f"parallel efficiency ({par['jobs']} jobs)", "parallel_efficiency",
              par["parallel_efficiency"],
-             f"sum {par['sum_single_core_s']:.1f} s, wall {par['parallel_wall_s']:.1f} s"),
+             f"serial {par['serial_wall_s']:.1f} s, pool {par['parallel_wall_s']:.1f} s"),
             ("wall / (1.1 x loops / jobs)", "wall_over_loop_bound", par["wall_over_loop_bound"],
              f"loops {par['sum_loop_s']:.1f} s; the report {par['report_s']:.1f} s apart "
              f"(paper.rrd {par['paper_rrd_s']:.1f} s)"),

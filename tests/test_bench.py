@@ -106,8 +106,9 @@ def test_bench_loop_figures_are_ratios_of_repeatable_runs():
         "loop": doc,
         "run": {"peak_rss_mb": 1.0, "output_over_loop": 0.5, "npz_s": 1.0, "rrd_s": 0.1,
                 "loop_s": 2.2, "run_scenario_s": 3.5},
-        "parallel": {"jobs": 2, "parallel_efficiency": 0.9, "sum_single_core_s": 9.0,
-                     "parallel_wall_s": 5.0, "wall_over_loop_bound": 1.2, "sum_loop_s": 8.0,
+        "parallel": {"jobs": 2, "parallel_efficiency": 0.9, "sum_single_core_s": 8.8,
+                     "serial_wall_s": 9.0, "parallel_wall_s": 5.0, "wall_over_loop_bound": 1.2,
+                     "sum_loop_s": 8.0,
                      "report_s": 2.0, "paper_rrd_s": 0.5,
                      "machine": {"efficiency": 0.8, "alone_us_per_step": 20.0,
                                  "together_us_per_step": 25.0},
@@ -167,6 +168,10 @@ def test_bench_parallel_figure_on_a_subset_says_where_the_time_went():
     assert "each of 2 rounds" in text and {"parallel_efficiency", "wall_over_loop_bound"} <= set(
         summary)
     assert 0 < doc["parallel_efficiency"] and doc["sum_loop_s"] <= doc["sum_single_core_s"]
+    # The serial side ran in its own process: the batch's wall holds its runs, one after another.
+    assert doc["serial_wall_s"] >= doc["sum_single_core_s"] > 0
+    assert doc["parallel_efficiency"] == pytest.approx(
+        doc["serial_wall_s"] / (2 * doc["parallel_wall_s"]))
     b = doc["breakdown"]
     assert sum(w["runs"] for w in b["workers"].values()) == 2
     t = b["totals"]
