@@ -692,8 +692,9 @@ def measure_machine(jobs: int, steps: int = 60_000, rounds: int = 3) -> dict[str
 def _parallel_round(scenarios: list[dict[str, Any]], names: list[str], jobs: int, tmp: Path,
                     machine_steps: int, machine_rounds: int, duration: float,
                     subset: dict[str, list[str] | None] | None) -> dict[str, Any]:
-    """One round of the parallel figure: the matrix serially in this process, then on a pool of
-    `jobs`, then the machine's ceiling; the pool's folder is left in `tmp` for the report."""
+    """One round of the parallel figure: the matrix serially in a fresh process (_serial_batch,
+    the same matrix rebuilt there from `duration` and `subset`), then on a pool of `jobs`, then
+    the machine's ceiling; the pool's folder is left in `tmp` for the report."""
     from wmr_mj.batch import run_batch
     from wmr_mj.engine import Pool, Stats
     from wmr_mj.outputs.completeness import read_metrics
