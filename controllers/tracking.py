@@ -235,19 +235,50 @@ def in_eigenvalue_range(response: Sequence[float], inertia, coupling: float = 0.
     (the estimator's table nodes, or 1025 headings over one turn), IN = [[INR, coupling],
     [coupling, INL]], A = [[A11, A12], [A21, A22]] from `response`. Real where IN and A are
     symmetric positive definite (IN A is then similar to A^1/2 IN A^1/2)."""
-    a11, a12, a21, a22 = response[0], response[1], response[2], response[3]
+    import numpy as np
+
+    a11, a12, a21, a22 = (float(v) for v in response[:4])
+    inr, inl = _estimates(inertia)
+    g11, g12 = inr * a11 + coupling * a21, inr * a12 + coupling * a22
+    g21, g22 = coupling * a11 + inl * a21, coupling * a12 + inl * a22
+    half_tr, det = 0.5 * (g11 + g22), g11 * g22 - g12 * g21
+    root = np.sqrt(np.maximum(half_tr * half_tr - det, 0.0))
+    low, high = half_tr - root, half_tr + root
+    # As a loop of min() and max() from +-inf would: a NaN eigenvalue is passed over.
+    low, high = low[~np.isnan(low)], high[~np.isnan(high)]
+    return (float(low.min()) if low.size else math.inf,
+            float(high.max()) if high.size else -math.inf)
+
+
+# The project's own estimators, whose `table` determines every estimate: (INR, INL) at their
+# headings kept per table (every AFC run of a batch checks its loop against the same few).
+_ESTIMATES: dict[tuple, tuple[Any, Any]] = {}
+
+
+def _estimates(inertia) -> tuple[Any, Any]:
+    """INR and INL (arrays) at the headings in_eigenvalue_range looks at, from `estimate`."""
+    import numpy as np
+
+    from wmr_mj.controllers.inertia import ConstantInertia, FuzzyInertia, ModelInertia
+
     headings = getattr(inertia, "table_phi", None)
     if headings is None:
         headings = [-math.pi + 2.0 * math.pi * k / 1024 for k in range(1025)]
-    lo, hi = math.inf, -math.inf
-    for phi in list(headings):
-        inr, inl = inertia.estimate(float(phi))
-        g11, g12 = inr * a11 + coupling * a21, inr * a12 + coupling * a22
-        g21, g22 = coupling * a11 + inl * a21, coupling * a12 + inl * a22
-        half_tr, det = 0.5 * (g11 + g22), g11 * g22 - g12 * g21
-        root = math.sqrt(max(half_tr * half_tr - det, 0.0))
-        lo, hi = min(lo, half_tr - root), max(hi, half_tr + root)
-    return lo, hi
+    key = None
+    if type(inertia) in (FuzzyInertia, ConstantInertia, ModelInertia):  # not a subclass's
+        *scalars, segments = inertia.table
+        key = (type(inertia).__qualname__, *scalars, segments.tobytes(),
+               np.asarray(headings, dtype=float).tobytes())
+        kept = _ESTIMATES.get(key)
+        if kept is not None:
+            return kept
+    pairs = np.array([inertia.estimate(float(phi)) for phi in list(headings)], dtype=float)
+    out = (pairs[:, 0], pairs[:, 1])
+    if key is not None:
+        if len(_ESTIMATES) >= 64:
+            _ESTIMATES.clear()
+        _ESTIMATES[key] = out
+    return out
 
 
 @jitable

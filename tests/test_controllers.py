@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from wmr_mj.controllers.base import CONTROLLERS, make_controller
-from wmr_mj.controllers.inertia import ConstantInertia
+from wmr_mj.controllers.inertia import ConstantInertia, make_inertia
+from wmr_mj.controllers.tracking import in_eigenvalue_range
 from wmr_mj.errors import InputError
 from wmr_mj.loop import run_loop
 from wmr_mj.params import ReducedModel, robot_params
@@ -140,3 +141,53 @@ def test_afc_estimate_pairs_each_measurement_with_the_in_in_force_when_it_was_ma
         plant.step(*tau, 0.0, 0.0)
     # The IN did jump, and this step's IN would have given another estimate.
     assert all(e != pytest.approx(u, rel=1e-3) for e, u in unpaired)
+
+
+def _eigen_range_by_hand(response, inertia, coupling):
+    """in_eigenvalue_range written out heading by heading, the 2x2 eigenvalues in closed form."""
+    headings = getattr(inertia, "table_phi", None)
+    if headings is None:
+        headings = [-math.pi + 2.0 * math.pi * k / 1024 for k in range(1025)]
+    lo, hi = math.inf, -math.inf
+    a = np.reshape(response, (2, 2))
+    for phi in headings:
+        inr, inl = inertia.estimate(float(phi))
+        g = np.array([[inr, coupling], [coupling, inl]]) @ a
+        tr, det = g[0, 0] + g[1, 1], g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0]
+        root = math.sqrt(max(tr * tr / 4 - det, 0.0))
+        lo, hi = min(lo, tr / 2 - root), max(hi, tr / 2 + root)
+    return lo, hi
+
+
+class _TurningInertia:
+    """A third party's estimator: no table, an IN that depends on the heading."""
+
+    def estimate(self, phi: float) -> tuple[float, float]:
+        return 0.2 + 0.1 * math.cos(phi), 0.25 - 0.05 * math.sin(phi)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: make_inertia({"kind": "fuzzy"}),
+    lambda: make_inertia({"kind": "fuzzy", "scale": 0.5}),
+    lambda: ConstantInertia(0.2, 0.3),
+    lambda: make_inertia({"kind": "model"}, params=P),
+    _TurningInertia,
+], ids=["fuzzy", "fuzzy-half", "constant", "model", "third-party"])
+def test_in_eigenvalue_range_matches_the_eigenvalues_heading_by_heading(make):
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        inertia = make()  # a fresh estimator each time: a batch's runs each build their own
+        response = rng.uniform(-20.0, 20.0, 4)
+        response[1] = response[2]  # symmetric, as the plants' are
+        coupling = float(getattr(inertia, "coupling", 0.0))
+        got = in_eigenvalue_range(response, inertia, coupling)
+        np.testing.assert_allclose(got, _eigen_range_by_hand(response, inertia, coupling),
+                                   rtol=1e-9, atol=1e-12)
+
+
+def test_in_eigenvalue_range_follows_a_changed_table():
+    # Kept estimates are per table: another scale is another table, never the first one's.
+    response = (8.0, -2.0, -2.0, 8.0)
+    one = in_eigenvalue_range(response, make_inertia({"kind": "fuzzy"}))
+    two = in_eigenvalue_range(response, make_inertia({"kind": "fuzzy", "scale": 2.0}))
+    assert two == pytest.approx((2.0 * one[0], 2.0 * one[1]), rel=1e-12)

@@ -7,6 +7,7 @@ numbers in it are checked against this code by tests/test_model.py.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Callable
 from importlib import resources
@@ -169,6 +170,7 @@ def wheel_floor_friction(model: mujoco.MjModel) -> float:
     return float(max(model.geom_friction[w, 0], model.geom_friction[f, 0]))
 
 
+@functools.lru_cache(maxsize=16)  # every run of a batch asks; a model compile each time
 def friction_bound(p: RobotParams) -> float:
     """mu N r of one drive wheel on MuJoCo's floor, N m: params.friction_torque_limit with the
     friction coefficient and gravity of the compiled model (tests/test_model.py compares the

@@ -58,6 +58,7 @@ archetype column builders cost as much again in conversions.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import uuid
@@ -356,12 +357,21 @@ def _segments(xy: np.ndarray, z: float) -> Any:
     return pa.ListArray.from_arrays(offsets, points, type=strip_type)
 
 
+@functools.lru_cache(maxsize=256)
+def _series_style(name: str, color: tuple[int, int, int]) -> Any:
+    """A series' static style, built once per process: every run logs the same dozen (building
+    the archetype costs more than logging it)."""
+    import rerun as rr
+
+    return rr.SeriesLines(names=name, colors=color, widths=1.5)
+
+
 def _log_scalars(rec: Any, entity: str, times: _Times, values: np.ndarray, name: str,
                  color: tuple[int, int, int], offsets: np.ndarray) -> None:
     import pyarrow as pa
     import rerun as rr
 
-    rec.log(entity, rr.SeriesLines(names=name, colors=color, widths=1.5), static=True, strict=True)
+    rec.log(entity, _series_style(name, color), static=True, strict=True)
     values = pa.array(np.ascontiguousarray(values, dtype=np.float64))
     rec.send_columns(entity, indexes=[times],
                      columns=[_column(rr.Scalars.descriptor_scalars(), values, offsets)],
