@@ -230,6 +230,34 @@ def test_paper_counts_its_runs_before_resolving_them(tmp_path, capsys):
     assert not (tmp_path / "p").exists()
 
 
+@pytest.mark.parametrize("axes", [
+    {},  # the quick matrix with every reading
+    {"trajectories": "circle", "controllers": "pd-afc", "disturbances": "paper",
+     "plants": "analytic,mujoco"},
+    {"plants": "analytic", "readings": "none"},
+], ids=["quick", "one-cell-both-plants", "analytic-no-readings"])
+def test_paper_counts_exactly_the_runs_it_would_make(tmp_path, capsys, axes):
+    from wmr_mj import batch
+    from wmr_mj import readings as rd
+
+    # What the command would make: its matrix and its readings, resolved.
+    scenarios = batch.paper_matrix(60.0, *(axes[k].split(",") if k in axes else None
+                                           for k in ("trajectories", "controllers",
+                                                     "disturbances")),
+                                   plants=axes.get("plants", ",".join(batch.PLANTS)).split(","))
+    names = [] if axes.get("readings") == "none" else list(rd.NAMES)
+    trajectories = sorted({sc["trajectory"]["name"] for sc in scenarios})
+    made = len(scenarios) + len(rd.readings_matrix(60.0, trajectories, names,
+                                                   sorted({sc["plant"] for sc in scenarios})))
+    flags = [f for k, v in axes.items() for f in (f"--{k}", v)]
+    # One short of it is refused, naming the count the command would run.
+    assert main(["paper", "--quick", *flags, "--max-runs", str(made - 1),
+                 "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"wmr-mj: paper: got '{made} runs'; allowed: at most {made - 1} runs "
+                   "(--max-runs N allows more)"]
+
+
 # --- progress ---------------------------------------------------------------------------------
 
 def test_progress_shows_done_total_and_an_eta_on_a_terminal_only():

@@ -433,7 +433,7 @@ def _cmd_paper(a: argparse.Namespace) -> int:
     names = names if "paper" in disturbances else []
     # Counted before any scenario is resolved: plugins can make the axes long.
     n = (batch.count_matrix(trajectories, controllers, disturbances, plants)
-         + len(trajectories) * len(names) * len(plants))
+         + rd.count_readings(trajectories, names, plants))
     if n > a.max_runs:
         raise InputError("paper", f"{n} runs", f"at most {a.max_runs} runs (--max-runs N "
                          "allows more)")

@@ -47,15 +47,24 @@ DEFAULT_READING = "sampled"
 DEFAULT_WHAT = "the sampled loop (measurement one step old), fuzzy IN: the default reading"
 
 
+def _chosen(names: list[str], plants: list[str]) -> list[Reading]:
+    """The named readings whose plant is among `plants` (each reading has one plant)."""
+    return [r for r in READINGS if r.name in names and r.plant in plants]
+
+
+def count_readings(trajectories: list[str], names: list[str], plants: list[str]) -> int:
+    """How many runs readings_matrix would make, without resolving any."""
+    return len(trajectories) * len(_chosen(names, plants))
+
+
 def readings_matrix(duration: float, trajectories: list[str], names: list[str],
                     plants: list[str], base: str | Path | None = None
                     ) -> list[tuple[Reading, dict[str, Any]]]:
     """(reading, resolved scenario) for each trajectory and each named reading on a plant in
     `plants`, in a fixed order (trajectory-major)."""
-    chosen = [r for r in READINGS if r.name in names and r.plant in plants]
     out = []
     for traj in trajectories:
-        for r in chosen:
+        for r in _chosen(names, plants):
             over = {"trajectory.name": traj, **BASE, "plant": r.plant, "duration": duration,
                     **r.overrides}
             out.append((r, resolve(base, over)))
