@@ -57,6 +57,9 @@ HOSTILE = [
     (["sweep", "--param", "controller.kp=0.1,0.2", "--jobs", "257"], "--jobs: got '257'"),
     (["sweep", "--param", "controller.kp=0.1,0.2", "--scheduler", "tcp://127.0.0.1:9",
       "--scheduler-timeout", "1e9"], "--scheduler-timeout: got '1e9'"),
+    # an unset $ADDRESS: refused, not run on this machine
+    (["sweep", "--param", "plant=analytic", "--scheduler", ""], "--scheduler: got ''"),
+    (["paper", "--plants", "analytic", "--scheduler", ""], "--scheduler: got ''"),
     (["run", *SHORT, "--set", "disturbance.frequency=-1e308"], "Nyquist"),
     (["run", *SHORT, "--set", "disturbance.frequency=3142"], "disturbance.frequency"),
     (["run", *SHORT, "--set", "disturbance.amplitude=1e7"], "disturbance.amplitude"),

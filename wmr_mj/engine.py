@@ -443,7 +443,7 @@ def open_backend(scheduler: str | None, timeout: float, jobs: int) -> tuple[Back
     """The backend a command asked for, and how to name it: a Dask scheduler's workers (checked
     to answer and to import the project, within `timeout` s; InputError otherwise), else a
     local pool of `jobs` workers. Close it with `close_backend`."""
-    if not scheduler:
+    if scheduler is None:  # not "": an unset $ADDRESS must not quietly run here
         return (Pool(jobs) if jobs > 1 else Serial()), f"{jobs} local worker(s)"
     from wmr_mj.dask_cluster import close, connect
 
