@@ -2,12 +2,13 @@
 (default 10 s, so well within 30 s of the command's start) with exit 2 and one line on stderr,
 and no traceback at exit.
 
-All on 127.0.0.1: a refused port, a bad scheme, an HTTP server, a listener that accepts and never
-answers, and a real scheduler with no worker. The five commands run at once (each spends its
-time waiting, not computing); the silent listener is tried with the default timeout, the others
-with a short one. The bad scheme fails as soon as the command has started (imports, the grid
-checked), so its time is the start-up on this machine, which a loaded machine stretches: each
-other case must end within its timeout (plus a margin) after that.
+All on 127.0.0.1: a refused port, a bad scheme, an HTTP server, a server that answers at once with
+an HTTP error, a listener that accepts and never answers, and a real scheduler with no worker.
+The six commands run at once (each spends its time waiting, not computing); the silent listener is
+tried with the default timeout, the refused port with a long one (it must not wait for it), the
+others with a short one. The bad scheme fails as soon as the command has started (imports, the
+grid checked), so its time is the start-up on this machine, which a loaded machine stretches:
+each other case must end within its timeout (plus a margin) after that.
 """
 
 import http.server
@@ -75,6 +76,37 @@ def http_server():
 
 
 @pytest.fixture
+def blunt_server():
+    """A TCP server that answers whatever it is sent with an HTTP error at once, and hangs up."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    stop = threading.Event()
+
+    def serve() -> None:
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                c = srv.accept()[0]
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            with c:
+                c.settimeout(2.0)
+                try:
+                    c.recv(100)
+                    c.sendall(b"HTTP/1.1 400 Bad Request\r\ncontent-length: 0\r\n\r\n")
+                except OSError:
+                    pass
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    yield f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    stop.set()
+    th.join(timeout=5)
+    srv.close()
+
+
+@pytest.fixture
 def refused_address():
     # A port that was just free: nothing listens there.
     s = socket.socket()
@@ -91,15 +123,17 @@ def idle_scheduler():
 
 
 def test_every_unreachable_scheduler_is_one_line_and_exit_2(
-        tmp_path, base, silent_listener, http_server, refused_address, idle_scheduler):
+        tmp_path, base, silent_listener, http_server, blunt_server, refused_address,
+        idle_scheduler):
     from wmr_mj.dask_cluster import DEFAULT_TIMEOUT
 
     short = ["--scheduler-timeout", "3"]
     cases = {  # name: (address, extra flags, what the line must say, the wait it may take)
         "bad scheme": ("foo://127.0.0.1:1", [], "unknown address scheme 'foo'", 0),
-        "refused": (refused_address, short,
-                    f"Timed out trying to connect to {refused_address} after 3 s", 3),
+        # Known at once, not after the timeout.
+        "refused": (refused_address, ["--scheduler-timeout", "30"], "Connection refused", 0),
         "http": (http_server, short, "nothing answered as Dask within 3 s", 3),
+        "not dask": (blunt_server, short, "something answered, but not as Dask", 0),
         "silent": (silent_listener, [], f"nothing answered as Dask within {DEFAULT_TIMEOUT:g} s",
                    DEFAULT_TIMEOUT),
         "no workers": (idle_scheduler, short, "no worker; none joined within 3 s", 3),

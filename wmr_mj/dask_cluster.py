@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
 import time
 from typing import Any
 
@@ -49,8 +50,34 @@ def _os_reason(e: OSError) -> str:
     return f"{e}: {why}" if root is not e and why else str(e)
 
 
+def _tcp_reachable(address: str, timeout: float) -> None:
+    """For a tcp:// or tls:// address, one plain TCP connect: a refused port or an unknown host
+    is known at once, where Dask's connect would retry it until its timeout. OSError if not."""
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+    from distributed.comm.registry import get_backend
+
+    scheme, location = parse_address(address)
+    get_backend(scheme)  # ValueError: unknown address scheme
+    if scheme not in ("tcp", "tls"):
+        return
+    host, port = parse_host_port(location)
+    if not 0 < int(port) < 65536:
+        raise ValueError(f"port {port} out of range 1-65535")
+    with socket.create_connection((host, port), timeout=timeout):
+        pass
+
+
 def probe(address: str, timeout: float = DEFAULT_TIMEOUT) -> dict[str, Any]:
     """The scheduler's identity (`type`, `n_workers`, ...), or InputError within `timeout` s."""
+    try:
+        _tcp_reachable(address, timeout)
+    except TimeoutError:
+        raise _refuse(address, f"nothing answered within {timeout:g} s") from None
+    except OSError as e:
+        raise _refuse(address, _os_reason(e)) from None
+    except Exception as e:  # a bad scheme or address
+        raise _refuse(address, f"{type(e).__name__}: {e}") from None
     try:
         # A little beyond connect's own timeout, so that a refused connection says so.
         info = asyncio.run(asyncio.wait_for(_identity(address, timeout), timeout + 0.5))
@@ -58,8 +85,11 @@ def probe(address: str, timeout: float = DEFAULT_TIMEOUT) -> dict[str, Any]:
         raise _refuse(address, f"nothing answered as Dask within {timeout:g} s") from None
     except OSError as e:
         raise _refuse(address, _os_reason(e)) from None
-    except Exception as e:  # bad scheme or address, a garbled reply (MemoryError from a length)
-        raise _refuse(address, f"{type(e).__name__}: {e}") from None
+    except Exception as e:
+        # The address was good and something listens there: its reply is not Dask's (an HTTP
+        # server's error page read as a frame length gives a MemoryError, for one).
+        raise _refuse(address, f"something answered, but not as Dask: {type(e).__name__} "
+                               "reading its reply") from None
     if not isinstance(info, dict) or info.get("type") != "Scheduler":
         kind = info.get("type") if isinstance(info, dict) else type(info).__name__
         raise _refuse(address, f"it answered as a Dask {kind}, not a scheduler")
