@@ -207,6 +207,33 @@ def test_a_killed_dask_worker_has_its_runs_redone_and_nothing_half_written(tmp_p
     assert not [p for p in (tmp_path / "dask").rglob("*") if ".tmp" in p.name]
 
 
+def test_a_controller_the_workers_cannot_load_is_an_error_row_not_the_batchs_end(
+        tmp_path, dask_cli, monkeypatch):
+    # Registered in this process from a module that only this process can import: the workers
+    # cannot unpickle its factory. Its runs are rows saying so; the other runs go on.
+    (tmp_path / "mod").mkdir()
+    (tmp_path / "mod" / "only_here.py").write_text(
+        "from wmr_mj.controllers.tracking import PD\n"
+        "def make(*, params, dt):\n    return PD(params, dt=dt)\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "mod"))
+    import only_here
+    from distributed import Client
+
+    wmr_mj.register_controller("only-here", only_here.make)
+    try:
+        runs = [resolve(None, {**CALM, "controller.name": name}) for name in ("pd", "only-here")]
+        with Client(dask_cli, timeout=30) as client:
+            rows = run_batch(runs, tmp_path / "dask", backend=Dask(client))
+    finally:
+        CONTROLLERS.unregister("only-here")
+    assert [r["status"] for r in rows] == ["ok", "error"]
+    doc = json.loads((tmp_path / "dask" / label(runs[0]) / "metrics.json").read_text())
+    assert doc["status"] == "ok"
+    reason = rows[1]["reason"] if "reason" in rows[1] else ""
+    assert "controller.name 'only-here'" in reason and "does not load here" in reason, rows[1]
+    assert "ModuleNotFoundError" in reason and "\n" not in reason
+
+
 # --- big grids --------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("params,count", [

@@ -13,7 +13,10 @@ document per job, in the jobs' order. The rules are the same on every backend:
 - Lost workers: when a local pool's worker process dies (SIGKILL, the OOM killer), the runs the
   pool had not finished run again, each in a worker process of its own, so that a further death
   is known to be that run's: a run that kills its worker POOL_RETRIES times so is an "error" row.
-  Dask resubmits a run whose worker was lost DASK_RETRIES times, then it is an "error" row.
+  On Dask a run whose worker dies is run again on another, until the scheduler's
+  `allowed-failures` (3 by default) deaths make it an "error" row; a run that raises on its
+  worker (a full temporary disk there, a controller it cannot import) is resubmitted
+  DASK_RETRIES times, then it is an "error" row.
 - Where results land: on the serial and pool backends a worker writes its run's folder on this
   machine's file system, metrics.json last. On Dask a worker runs into a private temporary
   folder and returns the files; the client writes them into `out`, metrics.json last. Either
@@ -43,8 +46,9 @@ from wmr_mj.errors import InputError, OutputError
 # After a local worker process died, a run that kills the worker it runs in alone this many times
 # is given up (an "error" row).
 POOL_RETRIES = 2
-# A run whose Dask worker was lost (or that raised there) is resubmitted this many times. The
-# runs are deterministic, so a retry gives the very same result.
+# A run that raised on its Dask worker is resubmitted this many times (the worker's own trouble,
+# such as a full temporary disk, may have passed; a worker's death is the scheduler's to
+# retry). The runs are deterministic, so a retry that succeeds gives the very same result.
 DASK_RETRIES = 2
 
 # CPU per simulated step of each plant, relative: bench/run.py measures MuJoCo at about 18 times
@@ -123,7 +127,13 @@ def _json_doc(result: dict[str, Any]) -> dict[str, Any]:
 
 def _run_here(sc: dict[str, Any], run_dir: str, rerun: bool) -> tuple[dict[str, Any], list]:
     """Pool worker (or this process): run into run_dir on this machine's file system."""
+    from wmr_mj.pool import UNLOADED
+    from wmr_mj.registry import unloaded_names
     from wmr_mj.runner import run_scenario
+
+    missing = unloaded_names(sc, UNLOADED) if UNLOADED else None
+    if missing is not None:
+        raise RuntimeError(missing)  # this run's row; not an InputError, which ends the batch
 
     t0, c0 = time.time(), time.process_time()
     doc = _json_doc(run_scenario(sc, run_dir, rerun=rerun, progress=False))
@@ -139,10 +149,12 @@ def _run_remote(sc: dict[str, Any], rerun: bool, registrations: list
     registered in the client's process are registered here first.
     """
     from wmr_mj.build import keep_references
-    from wmr_mj.registry import replay
+    from wmr_mj.registry import replay, unloaded_names
     from wmr_mj.runner import run_scenario
 
-    replay(registrations)
+    missing = unloaded_names(sc, replay(registrations))
+    if missing is not None:
+        raise RuntimeError(missing)
     keep_references()  # a worker runs each path many times
     t0, c0 = time.time(), time.process_time()
     with tempfile.TemporaryDirectory(prefix="wmr-run-") as tmp:
@@ -311,11 +323,13 @@ def _dask(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, clie
             span = None
             try:
                 files, span = fut.result()
-                doc = store_files(out / jobs[i].name, files)
-            except (OutputError, InputError):
-                raise  # this machine's folder cannot take the files
             except Exception as e:
-                doc = error_doc(e)
+                # The run's own failure on its worker, bad input there included (a controller
+                # the worker cannot import): its row, not the batch's end.
+                doc = error_doc(_remote_reason(e))
+            else:
+                # OutputError, InputError: this machine's folder cannot take the files.
+                doc = store_files(out / jobs[i].name, files)
             if doc["status"] == "interrupted":
                 # A worker shut down mid-run, not a Ctrl-C here: go on; a re-run redoes it.
                 doc = error_doc("RuntimeError: interrupted on its worker")
@@ -324,6 +338,15 @@ def _dask(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, clie
     except BaseException:
         client.cancel(list(futures))
         raise
+
+
+def _remote_reason(e: BaseException) -> str:
+    """A failed Dask task's one-line reason: the scheduler's KilledWorker said as a loss."""
+    n = getattr(e, "allowed_failures", None)
+    if type(e).__name__ == "KilledWorker" and n is not None:
+        return (f"lost: its Dask worker died each of the {int(n) + 1} times it ran "
+                "(distributed.scheduler.allowed-failures)")
+    return f"{type(e).__name__} on its Dask worker: {e}"
 
 
 Report = Callable[[int, int, str, "dict[str, Any] | None"], None]

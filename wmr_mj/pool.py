@@ -56,13 +56,18 @@ def die_with_parent(parent_pid: int) -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+# In a pool worker: the parent's registrations that did not load here, {(kind, name): why}
+# (registry.replay), for the runs that use them to say so (engine._run_here).
+UNLOADED: dict[tuple[str, str], str] = {}
+
+
 def _init_worker(parent_pid: int, registrations: list) -> None:
     """Pool initializer: end with the parent, and know the names registered in it."""
     die_with_parent(parent_pid)
     from wmr_mj.build import keep_references
     from wmr_mj.registry import replay
 
-    replay(registrations)
+    UNLOADED.update(replay(registrations))
     keep_references()  # a worker runs each path many times
 
 

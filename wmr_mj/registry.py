@@ -414,18 +414,38 @@ def in_process_registrations() -> list[tuple[str, str, bytes]]:
     return out
 
 
-def replay(registrations: list[tuple[str, str, bytes]]) -> None:
+def replay(registrations: list[tuple[str, str, bytes]]) -> dict[tuple[str, str], str]:
     """Register again what `in_process_registrations` gave, in another process. One that does
-    not unpickle here (a factory defined in an interactive session's __main__) is skipped: its
-    name stays unknown in this process."""
+    not unpickle here (a factory defined in an interactive session's __main__, or in a module
+    this process cannot import) is skipped: its name stays unknown in this process. Returns
+    those, {(kind, name): why}, for `unloaded_names`."""
     import pickle
 
+    failed = {}
     for kind, name, data in registrations:
         try:
             kw = pickle.loads(data)
-        except Exception:  # noqa: S112  (whatever unpickling a foreign object raises)
+        except Exception as e:  # whatever unpickling a foreign object raises
+            failed[(kind, name)] = f"{type(e).__name__}: {e}"
             continue
         KINDS[kind].register(name, **kw)
+    return failed
+
+
+def unloaded_names(sc: Mapping[str, Any], failed: Mapping[tuple[str, str], str]) -> str | None:
+    """One line naming the names of scenario `sc` that `replay` could not register here (None if
+    it uses none of them): its run would otherwise fail as if the name were unknown."""
+    bad = []
+    for (kind, name), why in failed.items():
+        value: Any = sc
+        for key in KINDS[kind].field.split("."):
+            value = value.get(key) if isinstance(value, Mapping) else None
+        if value == name:
+            bad.append(f"{KINDS[kind].field} {name!r} ({why})")
+    if not bad:
+        return None
+    return (f"registered in the client, but its factory does not load here: {'; '.join(bad)}; "
+            "install its module where the runs run")
 
 
 # --- The built-in names ------------------------------------------------------------------------
