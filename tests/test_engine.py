@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -187,6 +188,7 @@ def test_a_killed_dask_worker_has_its_runs_redone_and_nothing_half_written(tmp_p
 
     # Runs of about a second, so that one is in flight when its worker is killed.
     runs = paper_matrix(30.0, ("circle",), ("pd", "afc", "pd-afc"), ("none",), ("analytic",))
+    scratch = set(Path(tempfile.gettempdir()).glob("wmr-run-*"))
     killed = []
     with Client(dask_cli, timeout=30) as client:
         def report(done, total, what, row):
@@ -205,6 +207,8 @@ def test_a_killed_dask_worker_has_its_runs_redone_and_nothing_half_written(tmp_p
     local = run_batch(runs, tmp_path / "local", jobs=1)
     assert [r["rms_pos"] for r in rows] == [r["rms_pos"] for r in local]
     assert not [p for p in (tmp_path / "dask").rglob("*") if ".tmp" in p.name]
+    # The killed worker's run folder was in its Dask directory, not left in the system's.
+    assert set(Path(tempfile.gettempdir()).glob("wmr-run-*")) <= scratch
 
 
 def test_a_controller_the_workers_cannot_load_is_an_error_row_not_the_batchs_end(

@@ -157,11 +157,23 @@ def _run_remote(sc: dict[str, Any], rerun: bool, registrations: list
         raise RuntimeError(missing)
     keep_references()  # a worker runs each path many times
     t0, c0 = time.time(), time.process_time()
-    with tempfile.TemporaryDirectory(prefix="wmr-run-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="wmr-run-", dir=_worker_scratch()) as tmp:
         run_scenario(sc, tmp, rerun=rerun, progress=False)
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
     return files, [f"{os.uname().nodename} pid {os.getpid()}", t0, time.time(),
                    time.process_time() - c0]
+
+
+def _worker_scratch() -> str | None:
+    """The Dask worker's own local directory (None: the system's temporary one). A worker that
+    is killed mid-run cannot remove its run's folder; Dask removes a dead worker's directory
+    when the next worker starts there."""
+    try:
+        from distributed import get_worker
+
+        return get_worker().local_directory
+    except Exception:  # not in a worker (the task run in a plain process)
+        return None
 
 
 def store_files(run_dir: Path, files: dict[str, bytes]) -> dict[str, Any]:
