@@ -310,6 +310,22 @@ def test_progress_shows_done_total_and_an_eta_on_a_terminal_only():
 
 # --- the newer keys sweep like any other -------------------------------------------------------
 
+def test_a_kind_axis_drops_the_options_of_the_base_kind_it_does_not_take(tmp_path, capsys):
+    # As docs/sweep.md says: the constant estimator's value in the file, the kinds on the axis.
+    cfg = tmp_path / "base.toml"
+    cfg.write_text('plant = "analytic"\nduration = 0.2\n[trajectory]\nperiod = 360.0\n'
+                   '[controller]\nname = "pd-afc"\n[controller.inertia]\nkind = "constant"\n'
+                   'value = 0.2\n')
+    out = tmp_path / "s"
+    assert main(["sweep", "--config", str(cfg), "--param",
+                 "controller.inertia.kind=fuzzy,constant,model", "--jobs", "1",
+                 "--out", str(out)]) == 0, capsys.readouterr().err
+    tables = [json.loads((out / r["run"] / "metrics.json").read_text())["scenario"][
+        "controller"]["inertia"] for r in _rows(out / "sweep.csv")]
+    assert [t["kind"] for t in tables] == ["fuzzy", "constant", "model"]
+    assert [t.get("value") for t in tables] == [None, 0.2, None]
+
+
 @pytest.mark.parametrize("param", [
     "controller.afc_loop=sampled,algebraic",
     "controller.inertia.kind=fuzzy,model",
