@@ -88,7 +88,7 @@ HOSTILE = [
     (["run", *SHORT, "--config", "binary.toml"], "--config"),
     (["run", *SHORT, "--config", "taken"], "--config"),
     (["run", *SHORT, "--out", "taken"], "metrics.json"),
-    (["run", *SHORT, "--out", "/proc/wmr-mj-x"], "--out"),
+    (["run", *SHORT, "--out", "/proc/wmr-mj-x"], "making one in /proc failed"),
     # validate
     (["validate", "--profile", "binary.csv"], "UTF-8"),
     (["validate", "--profile", "torque.csv"], "within ±1e+06"),

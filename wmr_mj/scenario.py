@@ -322,7 +322,8 @@ def _check_named(sc: dict[str, Any], key: str, registry: Registry) -> Entry:
             if k not in allowed:
                 near = difflib.get_close_matches(k, allowed, n=1)
                 hint = f" (did you mean {near[0]!r}?)" if near else ""
-                raise InputError(f"{key}.{k}", v, f"a key among {sorted(allowed)}{hint}")
+                raise InputError(f"{key}.{k}", v, f"a key of {registry.kind} {entry.name!r}, "
+                                 f"among {sorted(allowed)}{hint}")
     for k in entry.required:
         if k not in table:
             raise InputError(f"{key}.{k}", None, f"a value (required by {entry.name})")

@@ -44,8 +44,8 @@ def check_out_dir(out: str | os.PathLike[str], field: str = "--out",
     try:
         os.rmdir(tempfile.mkdtemp(prefix=".wmr-mj-probe-", dir=probe))
     except OSError as e:
-        raise InputError(field, str(out), f"a folder that can be made ({probe}: "
-                         f"{e.strerror or e})") from None
+        raise InputError(field, str(out), f"a folder that can be made (making one in {probe} "
+                         f"failed: {e.strerror or e})") from None
     for name in files:
         if (out / name).is_dir():
             raise InputError(field, str(out), f"a folder where {name} can be written "
