@@ -244,11 +244,25 @@ def test_a_controller_the_workers_cannot_load_is_an_error_row_not_the_batchs_end
     (["disturbance.amplitude=1:2:lin:1000", "robot.m=1:2:lin:1000"], "1000000 runs"),
     (["disturbance.amplitude=1:2:lin:1000000"], "1000000 values"),
 ])
-def test_a_million_run_grid_is_refused_within_seconds(tmp_path, capsys, params, count):
-    t0 = time.perf_counter()
+def test_a_million_run_grid_is_refused_within_seconds(tmp_path, capsys, monkeypatch, params,
+                                                      count):
+    # Within seconds because nothing of its size is made: no long value list, no grid of
+    # scenarios (bench/ holds the times; here, that the work is never started).
+    import wmr_mj.sweep
+    import wmr_mj.sweep.grid as grid
+
+    expand = grid._expand_range
+    sizes = []
+    monkeypatch.setattr(grid, "_expand_range",
+                        lambda *spec: sizes.append(spec[-1]) or expand(*spec))
+
+    def never(*a, **k):
+        raise AssertionError("the grid was planned")
+
+    monkeypatch.setattr(wmr_mj.sweep, "plan_grid", never)
     args = [x for p in params for x in ("--param", p)]
     assert main(["sweep", *args, "--out", str(tmp_path / "s")]) == 2
-    assert time.perf_counter() - t0 < 5
+    assert all(n <= 1000 for n in sizes), sizes
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and count in err[0] and "--max-runs" in err[0]
     assert not (tmp_path / "s").exists()
