@@ -53,6 +53,12 @@ a neighbour's burst of load slows both sides of a ratio alike.
    every round's in `per_round`. `parallel_efficiency_at_serial_loop_speed` is the engine's own
    share, for information: the efficiency had the pool's loops run as fast as the serial ones.
    `--only parallel --trajectories circle --matrix-duration 60` measures a subset.
+   Then, for information (`cluster`), the same matrix twice on workers kept between batches:
+   a local Dask cluster of --jobs workers started with `dask scheduler` / `dask worker` on
+   127.0.0.1. The first batch pays the workers' one-time costs and the second none
+   (`one_time_s`, what keeping the workers saves a command); the second batch's wall against
+   1.1 x its own loop times / workers (`warm_wall_over_loop_bound`) is the bound with only each
+   run's own building, metrics and writing beside the loops.
 6. video: `render_video` (the whole call: scene lines, text, H.264 encoding) per frame against
    `mujoco.Renderer` alone (mj_forward, update_scene, render) on the same frames, size and options.
 7. the algebraic AFC loop: `run_loop` (compiled) with controller.afc_loop = "algebraic" against
@@ -90,6 +96,7 @@ a neighbour's burst of load slows both sides of a ratio alike.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -100,7 +107,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -152,7 +159,8 @@ TARGETS = {
 
 
 # The cases main() measures, in its order (--only picks among them).
-CASES = ("run", "loop", "video", "algebraic", "parallel", "plan", "gym", "laser", "controllers")
+CASES = ("run", "loop", "video", "algebraic", "parallel", "cluster", "plan", "gym", "laser",
+         "controllers")
 
 
 def scenario(plant: str, duration: float) -> dict[str, Any]:
@@ -803,6 +811,79 @@ def measure_parallel(duration: float, jobs: int = 2,
     }
 
 
+@contextlib.contextmanager
+def _local_cluster(jobs: int) -> Iterator[str]:
+    """A Dask scheduler and `jobs` single-threaded workers on 127.0.0.1, started with `dask
+    scheduler` / `dask worker` as docs/scale.md starts them; its address. Stopped on leaving."""
+    exe = str(Path(sys.executable).with_name("dask"))
+    with tempfile.TemporaryDirectory(prefix="wmr-bench-dask-") as tmp:
+        sf = Path(tmp) / "scheduler.json"
+        procs = [subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                   "--no-dashboard", "--scheduler-file", str(sf)],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+        try:
+            t0 = time.monotonic()
+            while not sf.exists():
+                if time.monotonic() - t0 > 60 or procs[0].poll() is not None:
+                    raise RuntimeError("the bench's Dask scheduler did not start")
+                time.sleep(0.1)
+            address = json.loads(sf.read_text())["address"]
+            procs.append(subprocess.Popen([exe, "worker", address, "--nworkers", str(jobs),
+                                           "--nthreads", "1", "--host", "127.0.0.1",
+                                           "--no-dashboard"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            yield address
+        finally:
+            for proc in reversed(procs):
+                proc.terminate()
+            for proc in procs:
+                try:
+                    proc.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+
+
+def measure_cluster(duration: float, jobs: int = 2,
+                    subset: dict[str, list[str] | None] | None = None) -> dict[str, Any]:
+    """The paper matrix on workers kept between batches: a local Dask cluster of `jobs`
+    workers, the matrix run twice into fresh folders. The first batch pays each worker's
+    one-time costs (imports, kernels, reference tables), the second none: their difference is
+    what keeping the workers saves a command, and the second batch's wall against 1.1 x its
+    own loop times / workers is the bound with only the per-run work (building, metrics,
+    writing, the files' trip to the client) beside the loops. For information: no target."""
+    from distributed import Client
+
+    from wmr_mj.engine import Dask, Job, Stats, execute
+    from wmr_mj.scenario import label
+
+    jobs_ = [Job(label(sc), sc) for sc in bench_matrix(duration, subset)]
+    walls, stats, docs = [], [], []
+    with _local_cluster(jobs) as address, tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
+        with Client(address, timeout=30, set_as_default=False) as client:
+            client.wait_for_workers(jobs, timeout=120)
+            for name in ("cold", "warm"):
+                st = Stats()
+                t0 = time.perf_counter()
+                docs.append(execute(jobs_, Path(tmp) / name, Dask(client, address), stats=st))
+                walls.append(time.perf_counter() - t0)
+                stats.append(st)
+    if [d.get("metrics") for d in docs[0]] != [d.get("metrics") for d in docs[1]]:
+        raise RuntimeError("the cluster's two batches of one matrix differ")
+    loops = sum(_loop_s(d)[0] for d in docs[1])
+    runs = sum(end - start for _, _, start, end, _ in stats[1].spans)
+    return {
+        "what": f"the paper matrix, {len(jobs_)} runs of {duration:g} s, twice on a local Dask "
+                f"cluster of {jobs} workers kept between the batches (`dask scheduler` / `dask "
+                "worker` on 127.0.0.1): the first batch pays the workers' one-time costs, the "
+                "second none",
+        "runs": len(jobs_), "duration": duration, "jobs": jobs, "subset": subset or {},
+        "cold_wall_s": walls[0], "warm_wall_s": walls[1], "one_time_s": walls[0] - walls[1],
+        "warm_loop_s": loops, "warm_run_s": runs,
+        "warm_other_per_run_ms": 1e3 * (runs - loops) / len(jobs_),
+        "warm_wall_over_loop_bound": walls[1] / (1.1 * loops / jobs),
+    }
+
+
 # --- 6: video ----------------------------------------------------------------------------------
 
 def _renderer_alone(model: mujoco.MjModel, qpos: np.ndarray, width: int, height: int) -> float:
@@ -987,6 +1068,13 @@ def _rows(results: dict[str, Any]) -> list[tuple[str, str | None, float, str]]:
              + ("" if par.get("bytecode_cached", True) else
                 "; NO cached bytecode: each worker compiled its imports")),
         ]
+    if "cluster" in results:
+        cl = results["cluster"]
+        rows.append(("  (kept workers: wall / 1.1 x loops)", None,
+                     cl["warm_wall_over_loop_bound"],
+                     f"a local Dask cluster, the matrix twice: {cl['cold_wall_s']:.1f} s, then "
+                     f"{cl['warm_wall_s']:.1f} s warm (loops {cl['warm_loop_s']:.1f} s, "
+                     f"{cl['warm_other_per_run_ms']:.0f} ms a run besides)"))
     if "run" in results:
         run = results["run"]
         rows += [
@@ -1114,6 +1202,8 @@ def main(argv: list[str] | None = None) -> int:
              ("parallel", lambda: measure_parallel(a.matrix_duration or plan["matrix_s"],
                                                     a.jobs, subset,
                                                     rounds=a.parallel_rounds or plan["par"])),
+             ("cluster", lambda: measure_cluster(a.matrix_duration or plan["matrix_s"],
+                                                  a.jobs, subset)),
              ("plan", lambda: measure_plan(3 if a.quick else 5)),
              ("gym", lambda: measure_gym(plan["rounds"], plan["steps"])),
              ("laser", lambda: measure_laser(plan["rounds"], plan["steps"])),

@@ -186,6 +186,23 @@ def test_bench_parallel_figure_on_a_subset_says_where_the_time_went():
         doc["parallel_efficiency"] / m["efficiency"])
 
 
+def test_bench_cluster_figure_runs_the_matrix_twice_on_kept_workers():
+    pytest.importorskip("distributed")
+    bench = _bench()
+    doc = bench.measure_cluster(0.5, 2, {"trajectories": ["circle"], "controllers": ["pd", "afc"],
+                                         "plants": ["analytic"]})
+    assert doc["runs"] == 4  # the disturbances none and paper
+    # The second batch is the first one's (measure_cluster compares their metrics), without
+    # the workers' start: it cannot take longer than the first by more than the noise.
+    assert doc["warm_wall_s"] < doc["cold_wall_s"]
+    assert doc["one_time_s"] == pytest.approx(doc["cold_wall_s"] - doc["warm_wall_s"])
+    assert 0 < doc["warm_loop_s"] < doc["warm_run_s"]
+    assert doc["warm_wall_over_loop_bound"] == pytest.approx(
+        doc["warm_wall_s"] / (1.1 * doc["warm_loop_s"] / 2))
+    text, summary = bench.table({"cluster": doc})
+    assert summary == {} and "kept workers" in text  # information: no target of its own
+
+
 def test_bench_algebraic_figures_are_ratios_per_plant():
     bench = _bench()
     doc = bench.measure_algebraic(rounds=1, steps=200)
