@@ -96,7 +96,6 @@ a neighbour's burst of load slows both sides of a ratio alike.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import platform
@@ -107,7 +106,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -811,38 +810,6 @@ def measure_parallel(duration: float, jobs: int = 2,
     }
 
 
-@contextlib.contextmanager
-def _local_cluster(jobs: int) -> Iterator[str]:
-    """A Dask scheduler and `jobs` single-threaded workers on 127.0.0.1, started with `dask
-    scheduler` / `dask worker` as docs/scale.md starts them; its address. Stopped on leaving."""
-    exe = str(Path(sys.executable).with_name("dask"))
-    with tempfile.TemporaryDirectory(prefix="wmr-bench-dask-") as tmp:
-        sf = Path(tmp) / "scheduler.json"
-        procs = [subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", "0",
-                                   "--no-dashboard", "--scheduler-file", str(sf)],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-        try:
-            t0 = time.monotonic()
-            while not sf.exists():
-                if time.monotonic() - t0 > 60 or procs[0].poll() is not None:
-                    raise RuntimeError("the bench's Dask scheduler did not start")
-                time.sleep(0.1)
-            address = json.loads(sf.read_text())["address"]
-            procs.append(subprocess.Popen([exe, "worker", address, "--nworkers", str(jobs),
-                                           "--nthreads", "1", "--host", "127.0.0.1",
-                                           "--no-dashboard"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-            yield address
-        finally:
-            for proc in reversed(procs):
-                proc.terminate()
-            for proc in procs:
-                try:
-                    proc.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-
-
 def measure_cluster(duration: float, jobs: int = 2,
                     subset: dict[str, list[str] | None] | None = None) -> dict[str, Any]:
     """The paper matrix on workers kept between batches: a local Dask cluster of `jobs`
@@ -853,14 +820,14 @@ def measure_cluster(duration: float, jobs: int = 2,
     writing, the files' trip to the client) beside the loops. For information: no target."""
     from distributed import Client
 
+    from wmr_mj.dask_cluster import local_cluster
     from wmr_mj.engine import Dask, Job, Stats, execute
     from wmr_mj.scenario import label
 
     jobs_ = [Job(label(sc), sc) for sc in bench_matrix(duration, subset)]
     walls, stats, docs = [], [], []
-    with _local_cluster(jobs) as address, tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
+    with local_cluster(jobs) as address, tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
         with Client(address, timeout=30, set_as_default=False) as client:
-            client.wait_for_workers(jobs, timeout=120)
             for name in ("cold", "warm"):
                 st = Stats()
                 t0 = time.perf_counter()

@@ -11,10 +11,7 @@ import io
 import json
 import os
 import signal
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import pytest
@@ -131,36 +128,13 @@ def test_longest_first_on_every_backend(tmp_path):
 # --- Dask: `dask scheduler` and `dask worker` on 127.0.0.1 -----------------------------------
 
 @pytest.fixture(scope="module")
-def dask_cli(tmp_path_factory):
+def dask_cli():
     """A scheduler and two single-threaded workers, started as a user would (docs/scale.md)."""
     pytest.importorskip("distributed")
-    d = tmp_path_factory.mktemp("dask")
-    sf = d / "scheduler.json"
-    exe = str(Path(sys.executable).with_name("dask"))
-    procs = [subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(sf)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        t0 = time.monotonic()
-        while not sf.exists() and time.monotonic() - t0 < 60:
-            time.sleep(0.1)
-        address = json.loads(sf.read_text())["address"]
-        procs.append(subprocess.Popen([exe, "worker", address, "--nworkers", "2", "--nthreads",
-                                       "1", "--host", "127.0.0.1", "--no-dashboard"],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        from distributed import Client
+    from wmr_mj.dask_cluster import local_cluster
 
-        with Client(address, timeout=30) as c:
-            c.wait_for_workers(2, timeout=90)
+    with local_cluster(2) as address:
         yield address
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
 
 
 PAPER_SUBSET = ["paper", "--duration", "0.5", "--trajectories", "circle", "--controllers",

@@ -32,9 +32,9 @@ def base(tmp_path):
     return cfg
 
 
-@pytest.fixture
-def silent_listener():
-    """A TCP socket that accepts connections and never writes a byte."""
+def _tcp_server(serve):
+    """A TCP server on 127.0.0.1 whose accepted connections go to `serve(conn)`, in a thread;
+    its address, and everything stopped and closed after."""
     srv = socket.create_server(("127.0.0.1", 0))
     held: list[socket.socket] = []
     stop = threading.Event()
@@ -43,11 +43,13 @@ def silent_listener():
         srv.settimeout(0.2)
         while not stop.is_set():
             try:
-                held.append(srv.accept()[0])
+                conn = srv.accept()[0]
             except TimeoutError:
                 continue
             except OSError:
                 return
+            held.append(conn)
+            serve(conn)
 
     th = threading.Thread(target=accept, daemon=True)
     th.start()
@@ -57,6 +59,12 @@ def silent_listener():
     for c in held:
         c.close()
     srv.close()
+
+
+@pytest.fixture
+def silent_listener():
+    """A TCP socket that accepts connections and never writes a byte."""
+    yield from _tcp_server(lambda conn: None)
 
 
 @pytest.fixture
@@ -78,32 +86,17 @@ def http_server():
 @pytest.fixture
 def blunt_server():
     """A TCP server that answers whatever it is sent with an HTTP error at once, and hangs up."""
-    srv = socket.create_server(("127.0.0.1", 0))
-    stop = threading.Event()
 
-    def serve() -> None:
-        srv.settimeout(0.2)
-        while not stop.is_set():
+    def answer(conn: socket.socket) -> None:
+        with conn:
+            conn.settimeout(2.0)
             try:
-                c = srv.accept()[0]
-            except TimeoutError:
-                continue
+                conn.recv(100)
+                conn.sendall(b"HTTP/1.1 400 Bad Request\r\ncontent-length: 0\r\n\r\n")
             except OSError:
-                return
-            with c:
-                c.settimeout(2.0)
-                try:
-                    c.recv(100)
-                    c.sendall(b"HTTP/1.1 400 Bad Request\r\ncontent-length: 0\r\n\r\n")
-                except OSError:
-                    pass
+                pass
 
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
-    yield f"tcp://127.0.0.1:{srv.getsockname()[1]}"
-    stop.set()
-    th.join(timeout=5)
-    srv.close()
+    yield from _tcp_server(answer)
 
 
 @pytest.fixture

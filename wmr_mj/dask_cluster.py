@@ -15,6 +15,7 @@ import contextlib
 import logging
 import socket
 import time
+from collections.abc import Iterator
 from typing import Any
 
 from wmr_mj.errors import InputError
@@ -143,3 +144,45 @@ def connect(address: str, timeout: float = DEFAULT_TIMEOUT) -> Any:
         close(client)
         raise _refuse(address, f"{type(e).__name__}: {e}") from None
     return client
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int, timeout: float = 60.0) -> Iterator[str]:
+    """A Dask scheduler and `workers` single-threaded workers on 127.0.0.1, started with `dask
+    scheduler` / `dask worker` as docs/scale.md starts them, each worker up; the scheduler's
+    address. Stopped on leaving (the tests' and bench's cluster)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    exe = str(Path(sys.executable).with_name("dask"))
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    with tempfile.TemporaryDirectory(prefix="wmr-dask-") as tmp:
+        sf = Path(tmp) / "scheduler.json"
+        procs = [subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                   "--no-dashboard", "--scheduler-file", str(sf)], **quiet)]
+        try:
+            t0 = time.monotonic()
+            while not sf.exists():
+                if time.monotonic() - t0 > timeout or procs[0].poll() is not None:
+                    raise RuntimeError("the local Dask scheduler did not start")
+                time.sleep(0.1)
+            address = json.loads(sf.read_text())["address"]
+            procs.append(subprocess.Popen([exe, "worker", address, "--nworkers", str(workers),
+                                           "--nthreads", "1", "--host", "127.0.0.1",
+                                           "--no-dashboard"], **quiet))
+            from distributed import Client
+
+            with Client(address, timeout=timeout, set_as_default=False) as c:
+                c.wait_for_workers(workers, timeout=2 * timeout)
+            yield address
+        finally:
+            for proc in reversed(procs):
+                proc.terminate()
+            for proc in procs:
+                try:
+                    proc.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
