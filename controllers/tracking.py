@@ -239,11 +239,12 @@ def in_eigenvalue_range(response: Sequence[float], inertia, coupling: float = 0.
 
     a11, a12, a21, a22 = (float(v) for v in response[:4])
     inr, inl = _estimates(inertia)
-    g11, g12 = inr * a11 + coupling * a21, inr * a12 + coupling * a22
-    g21, g22 = coupling * a11 + inl * a21, coupling * a12 + inl * a22
-    half_tr, det = 0.5 * (g11 + g22), g11 * g22 - g12 * g21
-    root = np.sqrt(np.maximum(half_tr * half_tr - det, 0.0))
-    low, high = half_tr - root, half_tr + root
+    with np.errstate(all="ignore"):  # a non-finite response is the caller's to judge, silently
+        g11, g12 = inr * a11 + coupling * a21, inr * a12 + coupling * a22
+        g21, g22 = coupling * a11 + inl * a21, coupling * a12 + inl * a22
+        half_tr, det = 0.5 * (g11 + g22), g11 * g22 - g12 * g21
+        root = np.sqrt(np.maximum(half_tr * half_tr - det, 0.0))
+        low, high = half_tr - root, half_tr + root
     # As a loop of min() and max() from +-inf would: a NaN eigenvalue is passed over.
     low, high = low[~np.isnan(low)], high[~np.isnan(high)]
     return (float(low.min()) if low.size else math.inf,

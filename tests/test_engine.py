@@ -117,6 +117,42 @@ def test_a_dead_pool_worker_is_replaced_and_its_runs_redone(tmp_path, faulty, ca
     assert check_run(tmp_path / "out" / "always", always, rerun=False).doc is None
 
 
+def test_input_and_output_errors_cross_a_process_boundary_intact():
+    # Pickled as a pool worker's or a Dask worker's reply carries them.
+    import pickle
+
+    from wmr_mj.errors import InputError, OutputError
+
+    for e in (InputError("controller.kp", [1, 2], "a number"),
+              OutputError("/x/metrics.json", "No space left on device (ENOSPC)")):
+        back = pickle.loads(pickle.dumps(e))
+        assert type(back) is type(e) and str(back) == str(e) and vars(back) == vars(e)
+
+
+def test_a_controller_a_pool_worker_cannot_load_is_an_error_row(tmp_path, monkeypatch):
+    # Importable here when registered, gone before the pool's workers start: they cannot
+    # unpickle its factory. Its run is a row saying so; the other run goes on.
+    import shutil
+
+    (tmp_path / "mod").mkdir()
+    (tmp_path / "mod" / "gone_later.py").write_text(
+        "from wmr_mj.controllers.tracking import PD\n"
+        "def make(*, params, dt):\n    return PD(params, dt=dt)\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "mod"))
+    import gone_later
+
+    wmr_mj.register_controller("gone-later", gone_later.make)
+    shutil.rmtree(tmp_path / "mod")
+    try:
+        runs = [resolve(None, {**CALM, "controller.name": n}) for n in ("pd", "gone-later")]
+        rows = run_batch(runs, tmp_path / "pool", backend=Pool(2))
+    finally:
+        CONTROLLERS.unregister("gone-later")
+    assert [r["status"] for r in rows] == ["ok", "error"]
+    assert "controller.name 'gone-later'" in rows[1]["reason"]
+    assert "does not load in this worker" in rows[1]["reason"]
+
+
 def test_longest_first_on_every_backend(tmp_path):
     runs = [resolve(overrides={**CALM, "duration": d}) for d in (0.1, 0.3, 0.2)]
     stats = Stats()
@@ -208,7 +244,8 @@ def test_a_controller_the_workers_cannot_load_is_an_error_row_not_the_batchs_end
     doc = json.loads((tmp_path / "dask" / label(runs[0]) / "metrics.json").read_text())
     assert doc["status"] == "ok"
     reason = rows[1]["reason"] if "reason" in rows[1] else ""
-    assert "controller.name 'only-here'" in reason and "does not load here" in reason, rows[1]
+    assert "controller.name 'only-here'" in reason, rows[1]
+    assert "does not load in this worker" in reason and "on its Dask worker" in reason
     assert "ModuleNotFoundError" in reason and "\n" not in reason
 
 

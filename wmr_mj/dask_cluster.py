@@ -52,15 +52,16 @@ def _os_reason(e: OSError) -> str:
 
 
 def _tcp_reachable(address: str, timeout: float) -> None:
-    """For a tcp:// or tls:// address, one plain TCP connect: a refused port or an unknown host
-    is known at once, where Dask's connect would retry it until its timeout. OSError if not."""
+    """For an address over TCP (tcp, tls, ws, wss), one plain TCP connect: a refused port or an
+    unknown host is known at once, where Dask's connect would retry it until its timeout.
+    OSError if not."""
     from distributed.comm import parse_address
     from distributed.comm.addressing import parse_host_port
     from distributed.comm.registry import get_backend
 
     scheme, location = parse_address(address)
     get_backend(scheme)  # ValueError: unknown address scheme
-    if scheme not in ("tcp", "tls"):
+    if scheme not in ("tcp", "tls", "ws", "wss"):
         return
     host, port = parse_host_port(location)
     if not 0 < int(port) < 65536:
@@ -71,6 +72,7 @@ def _tcp_reachable(address: str, timeout: float) -> None:
 
 def probe(address: str, timeout: float = DEFAULT_TIMEOUT) -> dict[str, Any]:
     """The scheduler's identity (`type`, `n_workers`, ...), or InputError within `timeout` s."""
+    deadline = time.monotonic() + timeout
     try:
         _tcp_reachable(address, timeout)
     except TimeoutError:
@@ -80,8 +82,10 @@ def probe(address: str, timeout: float = DEFAULT_TIMEOUT) -> dict[str, Any]:
     except Exception as e:  # a bad scheme or address
         raise _refuse(address, f"{type(e).__name__}: {e}") from None
     try:
-        # A little beyond connect's own timeout, so that a refused connection says so.
-        info = asyncio.run(asyncio.wait_for(_identity(address, timeout), timeout + 0.5))
+        # What is left of the timeout, and a little beyond connect's own, so that a refused
+        # connection says so.
+        left = max(deadline - time.monotonic(), 0.1)
+        info = asyncio.run(asyncio.wait_for(_identity(address, left), left + 0.5))
     except TimeoutError:
         raise _refuse(address, f"nothing answered as Dask within {timeout:g} s") from None
     except OSError as e:
@@ -169,7 +173,14 @@ def local_cluster(workers: int, timeout: float = 60.0) -> Iterator[str]:
                 if time.monotonic() - t0 > timeout or procs[0].poll() is not None:
                     raise RuntimeError("the local Dask scheduler did not start")
                 time.sleep(0.1)
-            address = json.loads(sf.read_text())["address"]
+            address = None
+            while address is None:  # the scheduler writes its file in more than one step
+                try:
+                    address = json.loads(sf.read_text())["address"]
+                except (ValueError, KeyError):
+                    if time.monotonic() - t0 > timeout:
+                        raise RuntimeError("the local Dask scheduler wrote no address") from None
+                    time.sleep(0.1)
             procs.append(subprocess.Popen([exe, "worker", address, "--nworkers", str(workers),
                                            "--nthreads", "1", "--host", "127.0.0.1",
                                            "--no-dashboard"], **quiet))

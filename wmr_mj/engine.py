@@ -337,11 +337,15 @@ def _dask(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, clie
                 files, span = fut.result()
             except Exception as e:
                 # The run's own failure on its worker, bad input there included (a controller
-                # the worker cannot import): its row, not the batch's end.
-                doc = error_doc(_remote_reason(e))
+                # the worker cannot import), or the scheduler's: its row, not the batch's end.
+                doc = error_doc(_remote_reason(e, fut.status))
             else:
-                # OutputError, InputError: this machine's folder cannot take the files.
-                doc = store_files(out / jobs[i].name, files)
+                try:
+                    doc = store_files(out / jobs[i].name, files)
+                except (OutputError, InputError):
+                    raise  # this machine's folder cannot take the files: nor the next run's
+                except Exception as e:  # what the worker sent is not a whole run
+                    doc = error_doc(e)
             if doc["status"] == "interrupted":
                 # A worker shut down mid-run, not a Ctrl-C here: go on; a re-run redoes it.
                 doc = error_doc("RuntimeError: interrupted on its worker")
@@ -352,13 +356,18 @@ def _dask(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, clie
         raise
 
 
-def _remote_reason(e: BaseException) -> str:
-    """A failed Dask task's one-line reason: the scheduler's KilledWorker said as a loss."""
+def _remote_reason(e: BaseException, status: str) -> str:
+    """A failed Dask task's one-line reason, by the future's `status`: "error" is the task's own
+    failure on its worker (or the scheduler's KilledWorker, said as a loss), "cancelled" the
+    scheduler's or the connection's, anything else this process's."""
     n = getattr(e, "allowed_failures", None)
     if type(e).__name__ == "KilledWorker" and n is not None:
         return (f"lost: its Dask worker died each of the {int(n) + 1} times it ran "
                 "(distributed.scheduler.allowed-failures)")
-    return f"{type(e).__name__} on its Dask worker: {e}"
+    if status == "cancelled":
+        return f"cancelled on the cluster ({type(e).__name__}: {e})"
+    where = " on its Dask worker" if status == "error" else ""
+    return f"{type(e).__name__}{where}: {e}"
 
 
 Report = Callable[[int, int, str, "dict[str, Any] | None"], None]

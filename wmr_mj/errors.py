@@ -21,6 +21,10 @@ class InputError(Exception):
         self.allowed = allowed
         super().__init__(f"{field}: got {value!r}; allowed: {allowed}")
 
+    def __reduce__(self) -> tuple:
+        # Crosses a process pool or a Dask worker's reply intact (its args are the message).
+        return type(self), (self.field, self.value, self.allowed)
+
 
 def require(condition: bool, field: str, value: Any, allowed: str) -> None:
     """Raise InputError(field, value, allowed) unless condition holds."""

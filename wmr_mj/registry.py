@@ -444,8 +444,8 @@ def unloaded_names(sc: Mapping[str, Any], failed: Mapping[tuple[str, str], str])
             bad.append(f"{KINDS[kind].field} {name!r} ({why})")
     if not bad:
         return None
-    return (f"registered in the client, but its factory does not load here: {'; '.join(bad)}; "
-            "install its module where the runs run")
+    return (f"registered in the command's process, but its factory does not load in this "
+            f"worker: {'; '.join(bad)}; install its module where the runs run")
 
 
 # --- The built-in names ------------------------------------------------------------------------
