@@ -117,6 +117,20 @@ def test_a_dead_pool_worker_is_replaced_and_its_runs_redone(tmp_path, faulty, ca
     assert check_run(tmp_path / "out" / "always", always, rerun=False).doc is None
 
 
+def _pd_factory_in(folder: Path, monkeypatch):
+    """A PD factory from a module of its own in `folder`, importable in this process only (its
+    folder on this process's sys.path): what a plugin not installed on the workers is."""
+    import importlib
+
+    name = f"factory_{folder.parent.name.replace('-', '_')}"
+    folder.mkdir()
+    (folder / f"{name}.py").write_text("from wmr_mj.controllers.tracking import PD\n"
+                                       "def make(*, params, dt):\n"
+                                       "    return PD(params, dt=dt)\n")
+    monkeypatch.syspath_prepend(str(folder))
+    return importlib.import_module(name).make
+
+
 def test_input_and_output_errors_cross_a_process_boundary_intact():
     # Pickled as a pool worker's or a Dask worker's reply carries them.
     import pickle
@@ -134,14 +148,7 @@ def test_a_controller_a_pool_worker_cannot_load_is_an_error_row(tmp_path, monkey
     # unpickle its factory. Its run is a row saying so; the other run goes on.
     import shutil
 
-    (tmp_path / "mod").mkdir()
-    (tmp_path / "mod" / "gone_later.py").write_text(
-        "from wmr_mj.controllers.tracking import PD\n"
-        "def make(*, params, dt):\n    return PD(params, dt=dt)\n")
-    monkeypatch.syspath_prepend(str(tmp_path / "mod"))
-    import gone_later
-
-    wmr_mj.register_controller("gone-later", gone_later.make)
+    wmr_mj.register_controller("gone-later", _pd_factory_in(tmp_path / "mod", monkeypatch))
     shutil.rmtree(tmp_path / "mod")
     try:
         runs = [resolve(None, {**CALM, "controller.name": n}) for n in ("pd", "gone-later")]
@@ -225,15 +232,9 @@ def test_a_controller_the_workers_cannot_load_is_an_error_row_not_the_batchs_end
         tmp_path, dask_cli, monkeypatch):
     # Registered in this process from a module that only this process can import: the workers
     # cannot unpickle its factory. Its runs are rows saying so; the other runs go on.
-    (tmp_path / "mod").mkdir()
-    (tmp_path / "mod" / "only_here.py").write_text(
-        "from wmr_mj.controllers.tracking import PD\n"
-        "def make(*, params, dt):\n    return PD(params, dt=dt)\n")
-    monkeypatch.syspath_prepend(str(tmp_path / "mod"))
-    import only_here
     from distributed import Client
 
-    wmr_mj.register_controller("only-here", only_here.make)
+    wmr_mj.register_controller("only-here", _pd_factory_in(tmp_path / "mod", monkeypatch))
     try:
         runs = [resolve(None, {**CALM, "controller.name": name}) for name in ("pd", "only-here")]
         with Client(dask_cli, timeout=30) as client:
