@@ -817,7 +817,8 @@ def measure_cluster(duration: float, jobs: int = 2,
     one-time costs (imports, kernels, reference tables), the second none: their difference is
     what keeping the workers saves a command, and the second batch's wall against 1.1 x its
     own loop times / workers is the bound with only the per-run work (building, metrics,
-    writing, the files' trip to the client) beside the loops. For information: no target."""
+    writing; the spans end before the files' trip to the client) beside the loops. For
+    information: no target."""
     from distributed import Client
 
     from wmr_mj.dask_cluster import local_cluster

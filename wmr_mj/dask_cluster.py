@@ -169,17 +169,13 @@ def local_cluster(workers: int, timeout: float = 60.0) -> Iterator[str]:
                                    "--no-dashboard", "--scheduler-file", str(sf)], **quiet)]
         try:
             t0 = time.monotonic()
-            while not sf.exists():
-                if time.monotonic() - t0 > timeout or procs[0].poll() is not None:
-                    raise RuntimeError("the local Dask scheduler did not start")
-                time.sleep(0.1)
             address = None
-            while address is None:  # the scheduler writes its file in more than one step
+            while address is None:  # its file appears, and is written, in more than one step
                 try:
                     address = json.loads(sf.read_text())["address"]
-                except (ValueError, KeyError):
-                    if time.monotonic() - t0 > timeout:
-                        raise RuntimeError("the local Dask scheduler wrote no address") from None
+                except (OSError, ValueError, KeyError):
+                    if time.monotonic() - t0 > timeout or procs[0].poll() is not None:
+                        raise RuntimeError("the local Dask scheduler did not start") from None
                     time.sleep(0.1)
             procs.append(subprocess.Popen([exe, "worker", address, "--nworkers", str(workers),
                                            "--nthreads", "1", "--host", "127.0.0.1",
