@@ -30,10 +30,11 @@ a neighbour's burst of load slows both sides of a ratio alike.
    `record_runs` (run.rrd, without the first import of rerun, timed apart) against the run's
    loop time.
 5. parallel efficiency: the paper matrix (36 runs) through the engine (`wmr_mj.engine.execute`),
-   first serially in a fresh process as `paper --jobs 1` runs it (bench/serial_batch.py: the
-   batch's wall time, its first runs' one-time imports and kernel loads included, and the
-   engine's per-run spans), then on a pool of --jobs workers (wall time, the workers' start-up
-   included): the serial wall over (workers x the pool's wall). With it,
+   first serially as `paper --jobs 1` runs it, then on a pool of --jobs workers as `paper
+   --jobs N` does, each in a fresh process that has done the command's own imports
+   (bench/batch_child.py: the batch's wall time, its first runs' one-time imports and kernel
+   loads and the workers' start included, and the engine's per-run spans): the serial wall
+   over (workers x the pool's wall). With it,
    where the workers' time went (process start, kernels loaded, loops, building and writing,
    the idle tail) and the target wall <= 1.1 x (sum of loop times / workers). The figures,
    report and paper.rrd that `wmr-mj paper` writes after its runs are timed apart (one core;
@@ -512,19 +513,21 @@ def _matrix_args(subset: dict[str, list[str] | None] | None) -> dict[str, Any]:
     return {**kw, "plants": list(sub.get("plants") or ("mujoco", "analytic"))}
 
 
-def _serial_batch(duration: float, subset: dict[str, list[str] | None] | None, names: list[str],
-                  out: Path) -> tuple[float, list]:
-    """The matrix serially in a fresh process (bench/serial_batch.py), as `paper --jobs 1` runs
-    it: the batch's wall time and its per-run spans (the engine's Stats.spans)."""
+def _batch_in_child(duration: float, subset: dict[str, list[str] | None] | None,
+                    names: list[str], out: Path, jobs: int) -> dict[str, Any]:
+    """The matrix through the engine in a fresh process (bench/batch_child.py), as `paper
+    --jobs N` runs it: the batch's wall time (wall_s), its per-run spans and their clock's
+    origin (the engine's Stats.spans and started_at) and its summary rows."""
     spec, result = out.with_name(out.name + "-spec.json"), out.with_name(out.name + "-result.json")
     spec.write_text(json.dumps({"duration": duration, "matrix": _matrix_args(subset),
-                                "out": str(out)}))
-    subprocess.run([sys.executable, str(Path(__file__).with_name("serial_batch.py")), str(spec),
+                                "out": str(out), "jobs": jobs}))
+    subprocess.run([sys.executable, str(Path(__file__).with_name("batch_child.py")), str(spec),
                     str(result)], check=True)
     doc = json.loads(result.read_text())
     if doc["names"] != names:
-        raise RuntimeError("the serial batch's child built another matrix than this process")
-    return doc["wall_s"], [tuple(s) for s in doc["spans"]]
+        raise RuntimeError("the batch's child built another matrix than this process")
+    doc["spans"] = [tuple(s) for s in doc["spans"]]
+    return doc
 
 
 def _loop_s(doc: dict[str, Any]) -> tuple[float, float]:
@@ -699,25 +702,25 @@ def measure_machine(jobs: int, steps: int = 60_000, rounds: int = 3) -> dict[str
 def _parallel_round(scenarios: list[dict[str, Any]], names: list[str], jobs: int, tmp: Path,
                     machine_steps: int, machine_rounds: int, duration: float,
                     subset: dict[str, list[str] | None] | None) -> dict[str, Any]:
-    """One round of the parallel figure: the matrix serially in a fresh process (_serial_batch,
-    the same matrix rebuilt there from `duration` and `subset`), then on a pool of `jobs`, then
-    the machine's ceiling; the pool's folder is left in `tmp` for the report."""
-    from wmr_mj.batch import run_batch
-    from wmr_mj.engine import Pool, Stats
+    """One round of the parallel figure: the matrix serially, then on a pool of `jobs`, each in
+    a fresh process (_batch_in_child, the same matrix rebuilt there from `duration` and
+    `subset`), then the machine's ceiling; the pool's folder is left in `tmp` for the report."""
+    from types import SimpleNamespace
+
     from wmr_mj.outputs.completeness import read_metrics
 
     for old in (tmp / "serial", tmp / "parallel"):
         shutil.rmtree(old, ignore_errors=True)
-    serial_wall, spans = _serial_batch(duration, subset, names, tmp / "serial")
+    serial = _batch_in_child(duration, subset, names, tmp / "serial", 1)
+    serial_wall, spans = serial["wall_s"], serial["spans"]
     serial_docs = [read_metrics(tmp / "serial" / n) for n in names]
     times = [end - start for _, _, start, end, _ in spans]
     serial_cpu = sum(cpu for *_, cpu in spans)
-    par = Stats()
     ticks = _cpu_ticks()
-    t0 = time.perf_counter()
-    rows = run_batch(scenarios, tmp / "parallel", backend=Pool(jobs), stats=par)
-    parallel_wall = time.perf_counter() - t0
+    pool = _batch_in_child(duration, subset, names, tmp / "parallel", jobs)
     steal = _steal(ticks, _cpu_ticks())
+    parallel_wall, rows = pool["wall_s"], pool["rows"]
+    par = SimpleNamespace(spans=pool["spans"], started_at=pool["started_at"])
     par_docs = [read_metrics(tmp / "parallel" / n) for n in names]
     machine = measure_machine(jobs, machine_steps, machine_rounds)
     breakdown = _breakdown(par, par_docs, names, parallel_wall, jobs)

@@ -8,6 +8,7 @@ import contextlib  # noqa: E402
 import io  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
+import sys  # noqa: E402
 
 import pytest  # noqa: E402
 
@@ -55,3 +56,13 @@ def kill_a_busy_dask_worker(client, killed: list) -> None:
         pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
         os.kill(pid, signal.SIGKILL)
         killed.append(pid)
+
+
+@pytest.fixture(params=["fork", "spawn"])
+def start_method(request, monkeypatch):
+    """The local pool's workers forked, then spawned (wmr_mj.pool.start_method chooses by
+    platform and threads; a test of both paths names the one it runs)."""
+    if request.param == "fork" and not sys.platform.startswith("linux"):
+        pytest.skip("fork: Linux only")
+    monkeypatch.setattr("wmr_mj.pool.start_method", lambda: request.param)
+    return request.param

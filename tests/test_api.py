@@ -240,8 +240,9 @@ def test_a_controller_registered_in_process_through_the_cli(mine, tmp_path, caps
     assert "mine" in capsys.readouterr().out
 
 
-def test_an_in_process_registration_reaches_the_pool_workers(mine, tmp_path):
-    """A factory that pickles (module-level) is registered again in each spawned worker."""
+def test_an_in_process_registration_reaches_the_pool_workers(mine, tmp_path, start_method):
+    """A forked worker inherits the registration; a factory that pickles (module-level) is
+    registered again in each spawned worker."""
     from wmr_mj import batch
 
     scenarios = [resolve(overrides={"plant": "analytic", "duration": 0.2,

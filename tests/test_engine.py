@@ -96,7 +96,8 @@ def test_paper_reports_a_failed_run_as_a_row(tmp_path, faulty, capsys):
     assert "broken on purpose" in capsys.readouterr().err
 
 
-def test_a_dead_pool_worker_is_replaced_and_its_runs_redone(tmp_path, faulty, capsys):
+def test_a_dead_pool_worker_is_replaced_and_its_runs_redone(tmp_path, faulty, capsys,
+                                                          start_method):
     def sc(mode, marker=""):
         return resolve(overrides={**CALM, "controller.name": "faulty",
                                   "controller.mode": mode, "controller.marker": marker})
@@ -144,9 +145,12 @@ def test_input_and_output_errors_cross_a_process_boundary_intact():
 
 
 def test_a_controller_a_pool_worker_cannot_load_is_an_error_row(tmp_path, monkeypatch):
-    # Importable here when registered, gone before the pool's workers start: they cannot
-    # unpickle its factory. Its run is a row saying so; the other run goes on.
+    # Importable here when registered, gone before the pool's workers start: spawned workers
+    # cannot unpickle its factory (forked ones inherit it). Its run is a row saying so; the
+    # other run goes on.
     import shutil
+
+    monkeypatch.setattr("wmr_mj.pool.start_method", lambda: "spawn")
 
     wmr_mj.register_controller("gone-later", _pd_factory_in(tmp_path / "mod", monkeypatch))
     shutil.rmtree(tmp_path / "mod")

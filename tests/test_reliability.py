@@ -190,7 +190,7 @@ def test_interrupted_paper_resumes_only_what_is_missing(tmp_path):
 
 # --- determinism ----------------------------------------------------------------------------------
 
-def test_serial_and_parallel_give_identical_rows(tmp_path):
+def test_serial_and_parallel_give_identical_rows(tmp_path, start_method):
     cfg = tmp_path / "base.toml"
     cfg.write_text('[trajectory]\nname = "circle"\nperiod = 360.0\n[sensors]\n'
                    'accel_noise_std = 0.1\ntorque_noise_std = 0.01\n')

@@ -1,5 +1,6 @@
 """The worker processes of `paper` and `sweep` end within seconds when their parent is killed,
-even by SIGKILL, which no handler sees; so does the multiprocessing resource tracker."""
+even by SIGKILL, which no handler sees; so does the multiprocessing resource tracker of a
+spawned pool."""
 
 import os
 import signal
@@ -65,12 +66,19 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+def _is_worker(cmdline: str, parent: str) -> bool:
+    """A pool worker: spawned (multiprocessing's spawn_main), or forked (the parent's own
+    command line)."""
+    return "spawn_main" in cmdline or cmdline.strip() == parent
+
+
 def _wait_for_workers(proc: subprocess.Popen, n: int, timeout: float) -> dict[int, str]:
     deadline = time.monotonic() + timeout
+    parent = " ".join(proc.args)
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
         kids = _children(proc.pid)
-        if sum("spawn_main" in c for c in kids.values()) >= n:
+        if sum(_is_worker(c, parent) for c in kids.values()) >= n:
             return kids
         time.sleep(0.2)
     raise AssertionError(f"no {n} workers within {timeout} s: {_children(proc.pid)}")
@@ -99,7 +107,8 @@ def test_sigkill_of_the_parent_ends_its_workers(tmp_path, base, command):
     kids: dict[int, str] = {}
     try:
         kids = _wait_for_workers(proc, 2, timeout=120)
-        assert any("resource_tracker" in c for c in kids.values()), kids
+        if any("spawn_main" in c for c in kids.values()):  # a spawned pool has a tracker
+            assert any("resource_tracker" in c for c in kids.values()), kids
         time.sleep(1.0)  # the workers past their start, into their runs
         kids.update(_children(proc.pid))
         proc.send_signal(signal.SIGKILL)

@@ -80,7 +80,7 @@ class Serial:
 
 @dataclass
 class Pool:
-    """A local spawn pool of `jobs` worker processes (wmr_mj/pool.py)."""
+    """A local pool of `jobs` worker processes, forked where safe, else spawned (wmr_mj/pool.py)."""
 
     jobs: int
 
@@ -213,10 +213,10 @@ def _serial(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool
 
 def _pool(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, workers: int
           ) -> Iterator[Result]:
-    from wmr_mj.pool import spawn_pool
+    from wmr_mj.pool import start_pool
 
     left = list(todo)
-    pool = spawn_pool(min(workers, len(left)))  # never more workers than runs to do
+    pool = start_pool(min(workers, len(left)))  # never more workers than runs to do
     broken = False
     try:
         futures = {pool.submit(_run_here, jobs[i].scenario, str(out / jobs[i].name), rerun): i
@@ -256,7 +256,7 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
     is known to be that run's. A run whose worker dies POOL_RETRIES times is an error row."""
     from collections import deque
 
-    from wmr_mj.pool import spawn_pool
+    from wmr_mj.pool import start_pool
 
     pending = deque(left)
     losses = dict.fromkeys(left, 0)
@@ -266,7 +266,7 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
         while pending or running:
             while pending and len(running) < workers:
                 i = pending.popleft()
-                pool = idle.pop() if idle else spawn_pool(1)
+                pool = idle.pop() if idle else start_pool(1)
                 fut = pool.submit(_run_here, jobs[i].scenario, str(out / jobs[i].name), rerun)
                 running[fut] = (i, pool)
             finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)

@@ -2,11 +2,11 @@
 
 A pool worker blocks on its task queue, which nothing closes when the parent is killed (SIGKILL,
 the OOM killer, a closed terminal): without help it would wait, and hold the multiprocessing
-resource tracker's pipe open, for ever. Each worker therefore watches its parent from the start:
-on Linux the kernel signals it (prctl PR_SET_PDEATHSIG; strictly, when the parent's thread that
-started it ends: the pools are started from the thread that waits for them), elsewhere a daemon
-thread notices that its parent process changed. The resource tracker ends by itself once no
-process holds its pipe.
+resource tracker's pipe open (a spawned pool's), for ever. Each worker therefore watches its
+parent from the start: on Linux the kernel signals it (prctl PR_SET_PDEATHSIG; strictly, when
+the parent's thread that started it ends: the pools are started from the thread that waits for
+them), elsewhere a daemon thread notices that its parent process changed. The resource tracker
+ends by itself once no process holds its pipe.
 """
 
 from __future__ import annotations
@@ -61,24 +61,55 @@ def die_with_parent(parent_pid: int) -> None:
 UNLOADED: dict[tuple[str, str], str] = {}
 
 
-def _init_worker(parent_pid: int, registrations: list) -> None:
+def start_method() -> str:
+    """How the pool's workers start: "fork" where this process can be copied safely, else
+    "spawn" (a fresh interpreter).
+
+    A forked worker begins with what this process has already imported and built (the
+    modules, the registries, the reference tables), which a spawned one imports again before
+    its first run: with as many workers as cores, that start is on every core at once, and is
+    the pool's largest cost beyond its runs (bench/results.json, parallel.breakdown).
+
+    fork only on Linux (elsewhere it is unsafe or missing) and only while the main thread is
+    this process's one Python thread: another thread may hold a lock at the fork, which would
+    stay held in the child for ever (a notebook's kernel, a Dask client, a pool already
+    running: those spawn). The native threads of numpy's BLAS and of rerun are restarted in
+    the child by their own fork handlers; the workers never render, so they never touch a GL
+    context this process may hold.
+    """
+    if (sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+            and threading.active_count() == 1):
+        return "fork"
+    return "spawn"
+
+
+def _init_worker(parent_pid: int, registrations: list, forked: bool) -> None:
     """Pool initializer: end with the parent, and know the names registered in it."""
+    if forked:
+        # A spawned worker starts with Python's own handlers; the command's turn SIGTERM into
+        # a KeyboardInterrupt, and the worker must simply end (die_with_parent).
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     die_with_parent(parent_pid)
     from wmr_mj.build import keep_references
     from wmr_mj.registry import replay
 
-    UNLOADED.update(replay(registrations))
+    UNLOADED.update(replay(registrations))  # a forked worker has the parent's: none to replay
     keep_references()  # a worker runs each path many times
 
 
-def spawn_pool(workers: int) -> cf.ProcessPoolExecutor:
-    """A pool of `workers` fresh interpreters (spawn) that end with this process. The names
-    registered in this process (wmr_mj.register_controller, ...) are registered in each worker
-    too, where their factories can be pickled (a module-level function or class); the workers
-    find the entry-point names themselves."""
+def start_pool(workers: int) -> cf.ProcessPoolExecutor:
+    """A pool of `workers` processes that end with this process (start_method: forked where
+    safe, else spawned). The names registered in this process (wmr_mj.register_controller,
+    ...) are known in each worker too: inherited by a forked one, registered again in a
+    spawned one where their factories can be pickled (a module-level function or class); the
+    workers find the entry-point names themselves."""
     from wmr_mj.registry import in_process_registrations
 
-    # spawn: a clean interpreter per worker (MuJoCo and rerun hold threads and GL state)
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+    method = start_method()
+    forked = method == "fork"
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
                                   initializer=_init_worker,
-                                  initargs=(os.getpid(), in_process_registrations()))
+                                  initargs=(os.getpid(),
+                                            [] if forked else in_process_registrations(),
+                                            forked))

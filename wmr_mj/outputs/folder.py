@@ -52,6 +52,21 @@ _TEMP = re.compile(r"\..+" + re.escape(TMP_MARK) + r"\d+(\.[A-Za-z0-9]+)?")
 _held: dict[Path, list[int]] = {}
 
 
+def _forget_held() -> None:
+    """In a forked child: the parent's holds are the parent's. The child closes its copies of
+    their descriptors, which leaves the flocks with the parent (a flock lasts while any copy is
+    open), so that the parent's release is not held up by a child still running, and a child
+    never removes the parent's lock file."""
+    for fd, _count in _held.values():
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _held.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_held)
+
+
 def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
