@@ -608,8 +608,8 @@ def _breakdown(stats: Any, docs: list[dict[str, Any]], names: list[str], wall: f
     tot["run_other_s"] = tot["run_s"] - tot["loop_s"] - tot["kernel_load_s"]
     tot["never_used_workers"] = idle_workers
     return {"workers": workers, "totals": tot,
-            "note": "start_s: process start, imports and the resume check until a worker's "
-                    "first run began; kernel_load_s: numba's cached kernels loaded by a "
+            "note": "start_s: the worker's start (a fork, or a fresh interpreter and its "
+                    "imports) and the resume check until its first run began; kernel_load_s: numba's cached kernels loaded by a "
                     "worker's first run of each kind; run_other_s: building and writing each "
                     "run; gaps_s: between runs on a worker; tail_idle_s: idle after its last "
                     "run until the batch ended (the order's cost)"}
@@ -801,9 +801,10 @@ def measure_parallel(duration: float, jobs: int = 2,
                     "machine_efficiency": d["machine"]["efficiency"]} for d in done]
     return {
         "what": f"the paper matrix, {len(scenarios)} runs of {duration:g} s, through the engine: "
-                f"serially in a fresh process as `paper --jobs 1` runs it (wall, its one-time "
-                f"imports and kernel loads included), then on a pool of {jobs} (wall, the "
-                f"workers' start-up included), then the machine's ceiling, {rounds} round(s), the "
+                f"serially as `paper --jobs 1` runs it (wall, its one-time imports and kernel "
+                f"loads included), then on a pool of {jobs} as `paper --jobs {jobs}` does (wall, "
+                f"the workers' start and first loads included), each in a fresh process past the "
+                f"command's own imports, then the machine's ceiling, {rounds} round(s), the "
                 "median round's figures; then the report as `paper` writes it, timed apart",
         "runs": len(scenarios), "duration": duration, "jobs": jobs, "subset": subset or {},
         "rounds": rounds, "bytecode_cached": cached,
