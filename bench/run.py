@@ -609,10 +609,11 @@ def _breakdown(stats: Any, docs: list[dict[str, Any]], names: list[str], wall: f
     tot["never_used_workers"] = idle_workers
     return {"workers": workers, "totals": tot,
             "note": "start_s: the worker's start (a fork, or a fresh interpreter and its "
-                    "imports) and the resume check until its first run began; kernel_load_s: numba's cached kernels loaded by a "
-                    "worker's first run of each kind; run_other_s: building and writing each "
-                    "run; gaps_s: between runs on a worker; tail_idle_s: idle after its last "
-                    "run until the batch ended (the order's cost)"}
+                    "imports) and the resume check until its first run began; kernel_load_s: "
+                    "numba's cached kernels loaded by a worker's first run of each kind; "
+                    "run_other_s: building and writing each run; gaps_s: between runs on a "
+                    "worker; tail_idle_s: idle after its last run until the batch ended (the "
+                    "order's cost)"}
 
 
 def _cpu_ticks() -> tuple[int, int] | None:

@@ -213,14 +213,21 @@ def _serial(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool
 
 def _pool(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, workers: int
           ) -> Iterator[Result]:
-    from wmr_mj.pool import start_pool
+    from wmr_mj.pool import held_while_forking, start_method, start_pool
 
     left = list(todo)
-    pool = start_pool(min(workers, len(left)))  # never more workers than runs to do
+    method = start_method()  # one for every pool of the batch (pool.start_method)
+    pool = start_pool(min(workers, len(left)), method)  # never more workers than runs to do
     broken = False
     try:
-        futures = {pool.submit(_run_here, jobs[i].scenario, str(out / jobs[i].name), rerun): i
-                   for i in left}
+        futures: dict[cf.Future, int] = {}
+        try:
+            with held_while_forking(method):  # the workers start at the first submit
+                for i in left:
+                    futures[pool.submit(_run_here, jobs[i].scenario, str(out / jobs[i].name),
+                                        rerun)] = i
+        except BrokenProcessPool:
+            broken = True  # a worker died as the runs were handed out
         for fut in cf.as_completed(futures):
             i = futures[fut]
             try:
@@ -240,23 +247,30 @@ def _pool(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, work
         terminate_pool(pool)
         raise
     if not broken:
-        # Not waited for: the workers' exit (interpreter teardown, seconds on a loaded machine)
-        # overlaps what the command does next (the report); the pool's own thread joins them.
-        pool.shutdown(wait=False)
+        _finish(pool, method)
         return
     terminate_pool(pool)
     print(f"wmr-mj: a worker process died; running the {len(left)} unfinished run(s) again, "
           f"each in a worker of its own", file=sys.stderr, flush=True)
-    yield from _isolated(jobs, left, out, rerun, workers)
+    yield from _isolated(jobs, left, out, rerun, workers, method)
 
 
-def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, workers: int
-              ) -> Iterator[Result]:
+def _finish(pool: cf.ProcessPoolExecutor, method: str) -> None:
+    """Shut a pool down whose runs are done."""
+    # A spawned worker's exit (interpreter teardown, seconds on a loaded machine) is not waited
+    # for: it overlaps what the command does next (the report), and the pool's own thread joins
+    # it. A forked one ends at once (os._exit), and its pool's thread, left running, would make
+    # this process's next batch spawn (pool.start_method).
+    pool.shutdown(wait=method == "fork")
+
+
+def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, workers: int,
+              method: str) -> Iterator[Result]:
     """After a worker died: each run in a one-worker pool, `workers` at a time, so that a death
     is known to be that run's. A run whose worker dies POOL_RETRIES times is an error row."""
     from collections import deque
 
-    from wmr_mj.pool import start_pool
+    from wmr_mj.pool import held_while_forking, start_pool
 
     pending = deque(left)
     losses = dict.fromkeys(left, 0)
@@ -266,8 +280,15 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
         while pending or running:
             while pending and len(running) < workers:
                 i = pending.popleft()
-                pool = idle.pop() if idle else start_pool(1)
-                fut = pool.submit(_run_here, jobs[i].scenario, str(out / jobs[i].name), rerun)
+                pool = idle.pop() if idle else start_pool(1, method)
+                try:
+                    with held_while_forking(method):
+                        fut = pool.submit(_run_here, jobs[i].scenario, str(out / jobs[i].name),
+                                          rerun)
+                except BrokenProcessPool:  # an idle worker died: not this run's loss
+                    terminate_pool(pool)
+                    pending.appendleft(i)
+                    continue
                 running[fut] = (i, pool)
             finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
             for fut in finished:
@@ -296,7 +317,7 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
             terminate_pool(pool)
         raise
     for pool in idle:
-        pool.shutdown(wait=False)
+        _finish(pool, method)
 
 
 def terminate_pool(pool: cf.ProcessPoolExecutor) -> None:

@@ -12,12 +12,15 @@ ends by itself once no process holds its pipe.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import ctypes
 import multiprocessing as mp
 import os
 import signal
 import sys
 import threading
+from collections.abc import Iterator
+from typing import Any
 
 _PR_SET_PDEATHSIG = 1
 # How often the portable watcher looks at its parent, s: a dead parent is noticed within this.
@@ -70,46 +73,101 @@ def start_method() -> str:
     its first run: with as many workers as cores, that start is on every core at once, and is
     the pool's largest cost beyond its runs (bench/results.json, parallel.breakdown).
 
-    fork only on Linux (elsewhere it is unsafe or missing) and only while the main thread is
-    this process's one Python thread: another thread may hold a lock at the fork, which would
-    stay held in the child for ever (a notebook's kernel, a Dask client, a pool already
-    running: those spawn). The native threads of numpy's BLAS and of rerun are restarted in
-    the child by their own fork handlers; the workers never render, so they never touch a GL
-    context this process may hold.
+    fork only on Linux (elsewhere it is unsafe or missing), only while the main thread is this
+    process's one Python thread (another may hold a lock at the fork, which would stay held in
+    the child for ever: a notebook's kernel, a Dask client), and only before this process has
+    made a rerun recording (rerun then prints an error line in each forked child that records;
+    its own fork handler resets the rest). The native threads of numpy's BLAS are reset by
+    theirs; the workers never render, so they never touch a GL context this process may hold.
+    The engine keeps one method for every pool of a batch (the pools it starts again after a
+    worker died run beside the others' threads, which never hold what a child uses).
     """
+    recording = sys.modules.get("wmr_mj.outputs.recording")
     if (sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
-            and threading.active_count() == 1):
+            and threading.active_count() == 1 and not getattr(recording, "RECORDED", False)):
         return "fork"
     return "spawn"
 
 
+_STOPS = (signal.SIGINT, signal.SIGTERM)
+# (pid, signal) of the stops that came while a pool forked (held_while_forking): a child
+# inherits the parent's entries, and acts on its own only.
+_caught: list[tuple[int, int]] = []
+
+
+def _catch(signum: int, frame: Any) -> None:
+    _caught.append((os.getpid(), signum))
+
+
+@contextlib.contextmanager
+def held_while_forking(method: str) -> Iterator[None]:
+    """SIGINT and SIGTERM held back while a pool forks its workers (at its first submit), then
+    raised again here. Raised at once, a stop could be lost in Python's fork hooks (printed as
+    "Exception ignored"), and a child could meet it before it has dropped this process's
+    handlers (_init_worker). A handler, not a signal mask: a mask is the calling thread's, and
+    the process has native threads (numpy's BLAS) that would take the signal instead."""
+    if method != "fork":
+        yield
+        return
+    before = {s: signal.getsignal(s) for s in _STOPS}
+    caught = [s for s, h in before.items() if h is not None and h is not signal.SIG_IGN]
+    for s in caught:
+        signal.signal(s, _catch)
+    try:
+        yield
+    finally:
+        for s in caught:
+            signal.signal(s, before[s])
+        came = [sig for pid, sig in _caught if pid == os.getpid()]
+        _caught.clear()
+        for sig in dict.fromkeys(came):
+            signal.raise_signal(sig)  # as it would have acted: KeyboardInterrupt, or the end
+
+
 def _init_worker(parent_pid: int, registrations: list, forked: bool) -> None:
     """Pool initializer: end with the parent, and know the names registered in it."""
-    if forked:
-        # A spawned worker starts with Python's own handlers; the command's turn SIGTERM into
-        # a KeyboardInterrupt, and the worker must simply end (die_with_parent).
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+    # Until the worker is ready, a stop is only noted (a forked worker has _catch already,
+    # from held_while_forking): Ctrl-C reaches every process of the command, and would print a
+    # traceback of whatever the worker was importing.
+    if not forked:
+        for s in _STOPS:
+            if signal.getsignal(s) not in (None, signal.SIG_IGN):
+                signal.signal(s, _catch)
     die_with_parent(parent_pid)
     from wmr_mj.build import keep_references
     from wmr_mj.registry import replay
 
-    UNLOADED.update(replay(registrations))  # a forked worker has the parent's: none to replay
+    # Spawned: every registration of the parent's; forked: those no process can have (the rest
+    # is inherited), so that their runs say why in either.
+    UNLOADED.update(replay(registrations))
     keep_references()  # a worker runs each path many times
+    # Python's own handlers, or an ignored signal where it was: what a spawned worker starts
+    # with, and not the command's (wmr_mj/interrupt.py).
+    if signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    # A stop that came meanwhile ends the worker now, without a traceback: the command is
+    # stopping too, or this worker was stopped before it began.
+    for pid, sig in _caught:
+        if pid == os.getpid() and signal.getsignal(sig) is not signal.SIG_IGN:
+            os._exit(128 + sig)
 
 
-def start_pool(workers: int) -> cf.ProcessPoolExecutor:
-    """A pool of `workers` processes that end with this process (start_method: forked where
-    safe, else spawned). The names registered in this process (wmr_mj.register_controller,
-    ...) are known in each worker too: inherited by a forked one, registered again in a
-    spawned one where their factories can be pickled (a module-level function or class); the
-    workers find the entry-point names themselves."""
-    from wmr_mj.registry import in_process_registrations
+def start_pool(workers: int, method: str | None = None) -> cf.ProcessPoolExecutor:
+    """A pool of `workers` processes that end with this process, started by `method` (default
+    start_method(): forked where safe, else spawned); submit its first task inside
+    held_while_forking(method). The names registered in this process
+    (wmr_mj.register_controller, ...) are known in each worker too: inherited by a forked one,
+    registered again in a spawned one; either way, a name whose factory cannot be pickled (a
+    lambda, a closure) makes its runs fail with the reason (registry.in_process_registrations).
+    The workers find the entry-point names themselves."""
+    from wmr_mj.registry import in_process_registrations, unportable
 
-    method = start_method()
+    method = method or start_method()
     forked = method == "fork"
+    regs = in_process_registrations()
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
                                   initializer=_init_worker,
-                                  initargs=(os.getpid(),
-                                            [] if forked else in_process_registrations(),
+                                  initargs=(os.getpid(), unportable(regs) if forked else regs,
                                             forked))

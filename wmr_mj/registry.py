@@ -397,36 +397,50 @@ def check_trajectory_factory(name: str, factory: Callable[..., Any]) -> None:
                         "trajectory (the timing)")
 
 
-def in_process_registrations() -> list[tuple[str, str, bytes]]:
-    """Every in-process registration whose factory can be pickled, as (kind, name, pickled
-    register() arguments): what a spawned pool worker repeats (`replay`) so that the names
-    resolve there too. A factory that cannot be pickled (a lambda, a closure) is left out: its
-    runs need jobs = 1 or an entry point."""
+def in_process_registrations() -> list[tuple[str, str, bytes | str]]:
+    """Every in-process registration, as (kind, name, pickled register() arguments): what a
+    worker process repeats (`replay`) so that the names resolve there too. A factory that
+    cannot be pickled (a lambda, a closure) comes as (kind, name, why) instead: no other
+    process can have it, and `replay` makes its runs say so."""
     import pickle
 
-    out = []
+    out: list[tuple[str, str, bytes | str]] = []
     for kind, reg in KINDS.items():
         for name, kw in reg.in_process():
             try:
                 out.append((kind, name, pickle.dumps(kw)))
-            except Exception:  # noqa: S112  (any pickling failure: not portable)
-                continue
+            except Exception as e:  # any pickling failure: not portable
+                out.append((kind, name, f"it does not pickle, {type(e).__name__}: {e}; "
+                                        "register a module-level function or class, or run "
+                                        "with jobs = 1"))
     return out
 
 
-def replay(registrations: list[tuple[str, str, bytes]]) -> dict[tuple[str, str], str]:
+def unportable(registrations: list[tuple[str, str, bytes | str]]
+               ) -> list[tuple[str, str, bytes | str]]:
+    """The entries of `in_process_registrations` that no other process can have: what a
+    forked worker, which inherits the rest, still replays, so that their runs fail there as
+    they would in a spawned one."""
+    return [r for r in registrations if isinstance(r[2], str)]
+
+
+def replay(registrations: list[tuple[str, str, bytes | str]]) -> dict[tuple[str, str], str]:
     """Register again what `in_process_registrations` gave, in another process. One that does
     not unpickle here (a factory defined in an interactive session's __main__, or in a module
-    this process cannot import) is skipped: its name stays unknown in this process. Returns
-    those, {(kind, name): why}, for `unloaded_names`."""
+    this process cannot import), or did not pickle at all, is skipped: its name stays unknown
+    in this process. Returns those, {(kind, name): why}, for `unloaded_names`."""
     import pickle
 
     failed = {}
     for kind, name, data in registrations:
+        if isinstance(data, str):
+            failed[(kind, name)] = data
+            continue
         try:
             kw = pickle.loads(data)
         except Exception as e:  # whatever unpickling a foreign object raises
-            failed[(kind, name)] = f"{type(e).__name__}: {e}"
+            failed[(kind, name)] = f"{type(e).__name__}: {e}; install its module where the " \
+                                   "runs run"
             continue
         KINDS[kind].register(name, **kw)
     return failed
@@ -445,7 +459,7 @@ def unloaded_names(sc: Mapping[str, Any], failed: Mapping[tuple[str, str], str])
     if not bad:
         return None
     return (f"registered in the command's process, but its factory does not load in this "
-            f"worker: {'; '.join(bad)}; install its module where the runs run")
+            f"worker: {'; '.join(bad)}")
 
 
 # --- The built-in names ------------------------------------------------------------------------

@@ -78,6 +78,9 @@ RECORDING_HZ = 50.0  # the default rate of a recording's robot pose
 PATH_HZ = 5.0  # ... of its drawn paths (and the reference's points)
 SERIES_HZ = 5.0  # ... of its scalar series
 APPLICATION_ID = "wmr-mj"
+# Whether this process has made a recording: rerun then prints an error line in each forked
+# child that records (wmr_mj/pool.py forks no more).
+RECORDED = False
 
 # Colours of controllers registered without one (wmr_mj/registry.py gives the built-ins theirs).
 _FALLBACK_COLORS = [(148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127)]
@@ -593,6 +596,8 @@ def record_runs(path: str | os.PathLike[str], runs: Sequence[Run],
             raise ValueError(f"run {'/'.join(key)} appears twice: entity paths would collide")
         seen.add(key)
 
+    global RECORDED
+    RECORDED = True
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
     # Encoded in memory and written here, not through rerun's file sink: that sink reports a
     # write error (a full disk) only in its log, publishes a truncated file, and can hang in its
