@@ -18,6 +18,7 @@ import pytest
 from conftest import kill_a_busy_dask_worker
 
 import wmr_mj
+from wmr_mj import interrupt
 from wmr_mj.batch import paper_matrix, run_batch
 from wmr_mj.cli import main
 from wmr_mj.engine import Dask, Job, Pool, Serial, Stats, execute
@@ -118,6 +119,38 @@ def test_a_dead_pool_worker_is_replaced_and_its_runs_redone(tmp_path, faulty, ca
     assert check_run(tmp_path / "out" / "always", always, rerun=False).doc is None
 
 
+def test_a_stop_while_a_lost_run_gets_its_own_worker_stops_that_worker(tmp_path, faulty,
+                                                                        monkeypatch,
+                                                                        start_method):
+    # The stop comes as the first lost run is handed to a new one-worker pool, held back until
+    # the hand-over is done (pool.held_while_forking): that pool, in no list of the engine's
+    # yet, is stopped too, and no worker outlives the batch.
+    import contextlib
+    import multiprocessing as mp
+
+    import wmr_mj.pool
+
+    real, uses = wmr_mj.pool.held_while_forking, []
+
+    @contextlib.contextmanager
+    def held(method):
+        with real(method):
+            yield
+            uses.append(method)
+            if len(uses) == 2:  # the pool's, then the first lost run's own
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(wmr_mj.pool, "held_while_forking", held)
+    once = resolve(overrides={**CALM, "controller.name": "faulty", "controller.mode": "kill-once",
+                              "controller.marker": str(tmp_path / "once")})
+    long = resolve(overrides={**CALM, "duration": 3000.0})
+    jobs = [Job("once", once), Job("long", long)]
+    before = set(mp.active_children())  # an earlier test's spawned workers may still be ending
+    with interrupt.handling(), pytest.raises(KeyboardInterrupt):
+        execute(jobs, tmp_path / "out", Pool(2), rerun=False)
+    assert len(uses) == 2 and not set(mp.active_children()) - before
+
+
 def _pd_factory_in(folder: Path, monkeypatch):
     """A PD factory from a module of its own in `folder`, importable in this process only (its
     folder on this process's sys.path): what a plugin not installed on the workers is."""
@@ -127,7 +160,7 @@ def _pd_factory_in(folder: Path, monkeypatch):
     folder.mkdir()
     (folder / f"{name}.py").write_text("from wmr_mj.controllers.tracking import PD\n"
                                        "def make(*, params, dt):\n"
-                                       "    return PD(params, dt=dt)\n")
+                                       "    return PD(params=params, dt=dt)\n")
     monkeypatch.syspath_prepend(str(folder))
     return importlib.import_module(name).make
 

@@ -56,15 +56,17 @@ def test_a_factory_that_does_not_pickle_is_an_error_row_forked_or_spawned(tmp_pa
     from wmr_mj.controllers.tracking import PD
 
     def make(*, params, dt):
-        return PD(params, dt=dt)
+        return PD(params=params, dt=dt)
 
     wmr_mj.register_controller("closure-pd", make)
     try:
         runs = [resolve(overrides={"plant": "analytic", "duration": 0.2, "controller.name": n,
                                    "disturbance.name": "none"}) for n in ("closure-pd", "pd")]
+        here = run_batch(runs, tmp_path / "here", jobs=1)
         rows = run_batch(runs, tmp_path / "out", jobs=2)
     finally:
         CONTROLLERS.unregister("closure-pd")
+    assert [r["status"] for r in here] == ["ok", "ok"]  # it runs, in this process
     assert [r["status"] for r in rows] == ["error", "ok"]
     assert "controller.name 'closure-pd'" in rows[0]["reason"]
     assert "does not pickle" in rows[0]["reason"] and "jobs = 1" in rows[0]["reason"]
@@ -98,7 +100,7 @@ def test_a_stop_while_forking_comes_after_it_and_ends_a_child_quietly():
 
 def _worker_state(_: int) -> tuple[bool, bool, int, int]:
     return (signal.getsignal(signal.SIGTERM) is signal.SIG_DFL,
-            signal.getsignal(signal.SIGINT) is signal.default_int_handler,
+            signal.getsignal(signal.SIGINT) is signal.SIG_IGN,
             len(folder._held), os.getppid())
 
 
@@ -120,7 +122,8 @@ def test_a_forked_worker_drops_the_commands_handlers_and_folder_locks(tmp_path, 
         try:
             assert _holder(str(held)) == 3  # the command's hold
             state = pool.submit(_worker_state, 0).result(timeout=60)
-            # Python's own handlers, no hold of the command's, and the command as its parent.
+            # SIGTERM's own action, Ctrl-C left to the command, no hold of the command's, and
+            # the command as its parent.
             assert state == (True, True, 0, os.getpid())
             folder.release_all()
             # The worker, still alive, does not keep the folder from the next command.

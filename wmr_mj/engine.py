@@ -289,6 +289,9 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
                     terminate_pool(pool)
                     pending.appendleft(i)
                     continue
+                except BaseException:  # a stop held back while it forked: in no list yet
+                    terminate_pool(pool)
+                    raise
                 running[fut] = (i, pool)
             finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
             for fut in finished:
@@ -311,20 +314,20 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
                     doc, span = error_doc(e), None
                 yield i, doc, span
     except BaseException:
-        for _, pool in running.values():
-            terminate_pool(pool)
-        for pool in idle:
-            terminate_pool(pool)
+        terminate_pool(*(pool for _, pool in running.values()), *idle)
         raise
     for pool in idle:
         _finish(pool, method)
 
 
-def terminate_pool(pool: cf.ProcessPoolExecutor) -> None:
-    """Stop a pool's workers now (Ctrl-C, SIGTERM), not after their runs."""
-    # no public handle on the workers
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
+def terminate_pool(*pools: cf.ProcessPoolExecutor) -> None:
+    """Stop the pools' workers now (Ctrl-C, SIGTERM), not after their runs: every worker is
+    signalled before any is waited for."""
+    procs = []
+    for pool in pools:
+        # no public handle on the workers
+        procs += list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
     for proc in procs:
         with contextlib.suppress(Exception):
             proc.terminate()

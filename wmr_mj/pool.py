@@ -73,18 +73,23 @@ def start_method() -> str:
     its first run: with as many workers as cores, that start is on every core at once, and is
     the pool's largest cost beyond its runs (bench/results.json, parallel.breakdown).
 
-    fork only on Linux (elsewhere it is unsafe or missing), only while the main thread is this
-    process's one Python thread (another may hold a lock at the fork, which would stay held in
-    the child for ever: a notebook's kernel, a Dask client), and only before this process has
-    made a rerun recording (rerun then prints an error line in each forked child that records;
-    its own fork handler resets the rest). The native threads of numpy's BLAS are reset by
-    theirs; the workers never render, so they never touch a GL context this process may hold.
+    fork only on Linux (elsewhere it is unsafe or missing), only from the main thread while it
+    is this process's one Python thread (another may hold a lock at the fork, which would stay
+    held in the child for ever: a notebook's kernel, a Dask client), and only before this
+    process has made a rerun recording (rerun then prints an error line in each forked child
+    that records; its own fork handler resets the rest). The native threads of numpy's BLAS
+    are reset by theirs; the workers never render, so they never touch a GL context this
+    process may hold.
     The engine keeps one method for every pool of a batch (the pools it starts again after a
     worker died run beside the others' threads, which never hold what a child uses).
     """
     recording = sys.modules.get("wmr_mj.outputs.recording")
     if (sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
-            and threading.active_count() == 1 and not getattr(recording, "RECORDED", False)):
+            and threading.active_count() == 1
+            # a thread that threading does not count (started by C code): signals and forks
+            # belong to the main one
+            and threading.current_thread() is threading.main_thread()
+            and not getattr(recording, "RECORDED", False)):
         return "fork"
     return "spawn"
 
@@ -106,8 +111,8 @@ def held_while_forking(method: str) -> Iterator[None]:
     "Exception ignored"), and a child could meet it before it has dropped this process's
     handlers (_init_worker). A handler, not a signal mask: a mask is the calling thread's, and
     the process has native threads (numpy's BLAS) that would take the signal instead."""
-    if method != "fork":
-        yield
+    if method != "fork" or threading.current_thread() is not threading.main_thread():
+        yield  # nothing forks, or signals are not this thread's to handle
         return
     before = {s: signal.getsignal(s) for s in _STOPS}
     caught = [s for s, h in before.items() if h is not None and h is not signal.SIG_IGN]
@@ -141,16 +146,17 @@ def _init_worker(parent_pid: int, registrations: list, forked: bool) -> None:
     # is inherited), so that their runs say why in either.
     UNLOADED.update(replay(registrations))
     keep_references()  # a worker runs each path many times
-    # Python's own handlers, or an ignored signal where it was: what a spawned worker starts
-    # with, and not the command's (wmr_mj/interrupt.py).
+    # SIGTERM as Python leaves it (the end; ignored where it was), not the command's
+    # (wmr_mj/interrupt.py). SIGINT ignored: Ctrl-C reaches every process of the command, and
+    # the command, which stops its workers itself, is the one to answer it; a worker waiting
+    # for its next run would print a traceback.
     if signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # A stop that came meanwhile ends the worker now, without a traceback: the command is
     # stopping too, or this worker was stopped before it began.
     for pid, sig in _caught:
-        if pid == os.getpid() and signal.getsignal(sig) is not signal.SIG_IGN:
+        if pid == os.getpid():
             os._exit(128 + sig)
 
 

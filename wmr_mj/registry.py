@@ -399,14 +399,22 @@ def check_trajectory_factory(name: str, factory: Callable[..., Any]) -> None:
 
 def in_process_registrations() -> list[tuple[str, str, bytes | str]]:
     """Every in-process registration, as (kind, name, pickled register() arguments): what a
-    worker process repeats (`replay`) so that the names resolve there too. A factory that
-    cannot be pickled (a lambda, a closure) comes as (kind, name, why) instead: no other
-    process can have it, and `replay` makes its runs say so."""
+    worker process repeats (`replay`) so that the names resolve there too. A factory that no
+    other process can have (one that cannot be pickled: a lambda, a closure; or one defined in
+    an interactive session) comes as (kind, name, why) instead, and `replay` makes its runs
+    say so."""
     import pickle
 
+    main = sys.modules.get("__main__")
     out: list[tuple[str, str, bytes | str]] = []
     for kind, reg in KINDS.items():
         for name, kw in reg.in_process():
+            if (getattr(kw["factory"], "__module__", None) == "__main__"
+                    and not getattr(main, "__file__", None)):
+                # Pickled by reference to a module no other process can import.
+                out.append((kind, name, "it is defined in an interactive session; put it in a "
+                                        "module, or run with jobs = 1"))
+                continue
             try:
                 out.append((kind, name, pickle.dumps(kw)))
             except Exception as e:  # any pickling failure: not portable
