@@ -700,7 +700,7 @@ def measure_machine(jobs: int, steps: int = 60_000, rounds: int = 3) -> dict[str
                     "medians: the most any engine could reach on this machine"}
 
 
-def _parallel_round(scenarios: list[dict[str, Any]], names: list[str], jobs: int, tmp: Path,
+def _parallel_round(names: list[str], jobs: int, tmp: Path,
                     machine_steps: int, machine_rounds: int, duration: float,
                     subset: dict[str, list[str] | None] | None) -> dict[str, Any]:
     """One round of the parallel figure: the matrix serially, then on a pool of `jobs`, each in
@@ -787,7 +787,7 @@ def measure_parallel(duration: float, jobs: int = 2,
     done: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="wmr-bench-") as tmp:
         for r in range(rounds):
-            done.append(_parallel_round(scenarios, names, jobs, Path(tmp), machine_steps,
+            done.append(_parallel_round(names, jobs, Path(tmp), machine_steps,
                                         machine_rounds, duration, subset))
             if rounds > 1:
                 print(f"bench: parallel round {r + 1}/{rounds}: efficiency "

@@ -165,8 +165,8 @@ def start_pool(workers: int, method: str | None = None) -> cf.ProcessPoolExecuto
     start_method(): forked where safe, else spawned); submit its first task inside
     held_while_forking(method). The names registered in this process
     (wmr_mj.register_controller, ...) are known in each worker too: inherited by a forked one,
-    registered again in a spawned one; either way, a name whose factory cannot be pickled (a
-    lambda, a closure) makes its runs fail with the reason (registry.in_process_registrations).
+    registered again in a spawned one; either way, a name whose factory no other process can
+    have makes its runs fail with the reason (registry.in_process_registrations).
     The workers find the entry-point names themselves."""
     from wmr_mj.registry import in_process_registrations, unportable
 
