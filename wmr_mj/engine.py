@@ -320,6 +320,10 @@ def _isolated(jobs: Sequence[Job], left: Sequence[int], out: Path, rerun: bool, 
         _finish(pool, method)
 
 
+# How long stopped workers get to end before they are killed, s.
+TERMINATE_GRACE_S = 2.0
+
+
 def terminate_pool(*pools: cf.ProcessPoolExecutor) -> None:
     """Stop the pools' workers now (Ctrl-C, SIGTERM), not after their runs: every worker is
     signalled before any is waited for."""
@@ -331,9 +335,17 @@ def terminate_pool(*pools: cf.ProcessPoolExecutor) -> None:
     for proc in procs:
         with contextlib.suppress(Exception):
             proc.terminate()
+    # A SIGTERM that reaches a forked worker before Python has set its signals up in the child
+    # is dropped there: whoever has not ended within the grace gets SIGKILL.
+    deadline = time.monotonic() + TERMINATE_GRACE_S
     for proc in procs:
         with contextlib.suppress(Exception):
-            proc.join(timeout=2)
+            proc.join(timeout=max(0.0, deadline - time.monotonic()))
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=1)
 
 
 def _dask(jobs: Sequence[Job], todo: Sequence[int], out: Path, rerun: bool, client: Any
